@@ -1,0 +1,1 @@
+"""envs: the synthetic social-navigation simulator (JAX, jit/vmap)."""

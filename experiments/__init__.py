@@ -1,0 +1,1 @@
+"""experiments: the snmap command-line entry points."""

@@ -1,0 +1,46 @@
+"""``snmap``: the command-line program. Subcommands live in their own modules."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+
+
+def _use_both_cores():
+    # Must happen before jax is imported: one XLA host device per core, so that
+    # batched work can be sharded across them (about 1.8x on 2 cores).
+    flag = "--xla_force_host_platform_device_count"
+    if flag not in os.environ.get("XLA_FLAGS", ""):
+        n = max(1, min(os.cpu_count() or 1, 8))
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {flag}={n}").strip()
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from experiments import bench
+
+    p = argparse.ArgumentParser(prog="snmap", description=__doc__)
+    sub = p.add_subparsers(dest="command", required=True)
+    bench.add_parser(sub)
+    try:
+        from experiments import evaluate
+    except ImportError:  # pragma: no cover - evaluate lands with the simulator
+        evaluate = None
+    if evaluate is not None:
+        evaluate.add_parser(sub)
+    return p
+
+
+def main(argv=None) -> int:
+    _use_both_cores()
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ValueError as e:  # configuration and input errors: one clear line, no traceback
+        print(f"snmap {args.command}: error: {e}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

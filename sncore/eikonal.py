@@ -1,0 +1,298 @@
+"""Iterative Eikonal solver: parallel fast sweeping over anti-diagonals.
+
+Solves |grad D| = 1 on a regular grid with unit cell size, first-order Godunov
+upwind discretisation (the same discrete system as ``skfmm.distance(order=1)``).
+
+Method (Detrixhe, Gibou & Min 2013): a Gauss-Seidel sweep in direction (si, sj)
+visits cells so that the upwind neighbours of a cell are done first; within one
+sweep all cells of an anti-diagonal are independent, so a sweep is a
+``lax.scan`` over the H + W - 1 diagonals of a sheared copy of the grid. One
+round is the four sweep directions; rounds repeat in a ``lax.while_loop`` until
+the largest update falls below ``tol`` or ``max_rounds`` is reached.
+
+Units: distances are in cells. Cells that are blocked or cannot be reached hold
+``UNREACHABLE`` (a large finite value, never inf, so that the upwind update
+never computes inf - inf).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from jax import lax
+from jax.sharding import Mesh, PartitionSpec
+
+__all__ = [
+    "UNREACHABLE",
+    "distance_field",
+    "distance_field_batch",
+    "distance_field_warm",
+]
+
+#: Value of blocked and unreachable cells (cells). Reachable distances are far below it.
+UNREACHABLE = 1.0e6
+_REACH_LIMIT = 0.5 * UNREACHABLE  # anything above is "unreachable"
+
+DEFAULT_MAX_ROUNDS = 64
+DEFAULT_TOL = 1e-4
+
+
+def _orient(x, d: int):
+    """Flip a [H, W] grid so that sweep direction d becomes the (+i, +j) sweep (self-inverse)."""
+    if d & 1:
+        x = jnp.flip(x, 0)
+    if d & 2:
+        x = jnp.flip(x, 1)
+    return x
+
+
+def _shear(x, pad_value):
+    """[H, W] -> [L, H], L = H + W - 1: row c holds anti-diagonal i + j = c (x[i, c - i]).
+
+    Pad each row with H values, then read the flat buffer with row stride L:
+    a contiguous reshape instead of a gather (positions off the grid get pad_value).
+    """
+    h, w = x.shape
+    L = h + w - 1
+    p = jnp.concatenate([x, jnp.full((h, h), pad_value, x.dtype)], axis=1)
+    return p.ravel()[: h * L].reshape(h, L).T
+
+
+def _unshear(s, w: int):
+    """Inverse of ``_shear``: [L, H] -> [H, W], x[i, j] = s[i + j, i]."""
+    L, h = s.shape
+    t = s.T.ravel()
+    t = jnp.concatenate([t, jnp.zeros((h,), s.dtype)])
+    return t.reshape(h, L + 1)[:, :w]
+
+
+def _godunov(a, b):
+    """First-order upwind update from the smaller vertical (a) and horizontal (b) neighbours."""
+    lo = jnp.minimum(a, b)
+    diff = a - b
+    two = 0.5 * (a + b + jnp.sqrt(jnp.maximum(2.0 - diff * diff, 0.0)))
+    return jnp.where(jnp.abs(diff) >= 1.0, lo + 1.0, two)
+
+
+def _sweep(sheared, floor, reverse: bool):
+    """One Gauss-Seidel sweep over sheared rows (anti-diagonals), upwind first.
+
+    sheared: float32[L, H] current values (row c = cells (i, c - i));
+    floor: float32[L, H], UNREACHABLE where blocked or off the grid, else 0.
+    Forward (direction +i, +j): row c's upwind neighbours (i-1, j), (i, j-1)
+    are on row c-1, already updated (the scan carry); its downwind ones on row
+    c+1 (old). Reverse (-i, -j): the mirror image, scanning rows backwards.
+    Source cells hold 0 and stay 0 (min with a non-negative update), so they
+    need no mask of their own.
+    """
+    big = jnp.full((1, sheared.shape[1]), UNREACHABLE, sheared.dtype)
+    if reverse:
+        other = jnp.concatenate([big, sheared[:-1]], axis=0)  # row c-1, old
+    else:
+        other = jnp.concatenate([sheared[1:], big], axis=0)  # row c+1, old
+    pad = big[0, :1]
+
+    def body(done, row):
+        cur, old, fl = row
+        if reverse:  # done = row c+1 (new): (i+1, j) is done[i+1], (i-1, j) is old[i-1]
+            a = jnp.minimum(jnp.concatenate([done[1:], pad]), jnp.concatenate([pad, old[:-1]]))
+        else:  # done = row c-1 (new): (i-1, j) is done[i-1], (i+1, j) is old[i+1]
+            a = jnp.minimum(jnp.concatenate([pad, done[:-1]]), jnp.concatenate([old[1:], pad]))
+        b = jnp.minimum(done, old)
+        new = jnp.maximum(fl, jnp.minimum(cur, _godunov(a, b)))
+        return new, new
+
+    _, out = lax.scan(body, big[0], (sheared, other, floor), reverse=reverse)
+    return out
+
+
+def _solve(free, source, init, changed, max_rounds: int, tol: float):
+    """Sweep from ``init`` (an upper bound on the solution) until converged.
+
+    free, source: bool[H, W]; init: float32[H, W]; changed: bool scalar, False
+    means ``init`` is already the solution (zero sweeps).
+    The four sweep directions come in two pairs that share one shear: (+i, +j)
+    then (-i, -j) on anti-diagonals i + j, and (+i, -j) then (-i, +j) on the
+    j-flipped grid; the reverse sweep scans the same layout backwards. The solve stops once both pairs in a row changed no cell by
+    more than ``tol``, or after ``max_rounds`` rounds (four sweeps each).
+    Returns (field float32[H, W], rounds int32, half rounds rounded up).
+    """
+    h, w = free.shape
+    src = source & free
+    u0 = jnp.where(src, 0.0, jnp.where(free, init, UNREACHABLE)).astype(jnp.float32)
+    floor = jnp.where(free, 0.0, UNREACHABLE).astype(jnp.float32)
+    floors = [_shear(_orient(floor, d), UNREACHABLE) for d in (0, 2)]
+    # A leading axis of size 1 makes XLA:CPU emit a much faster scan body, and
+    # barriers keep the shears out of the scan (each measured about 2x).
+    fwd = jax.vmap(functools.partial(_sweep, reverse=False))
+    rev = jax.vmap(functools.partial(_sweep, reverse=True))
+    barrier = lax.optimization_barrier
+
+    def pair(d):
+        fl = floors[d // 2][None]
+
+        def run(u):
+            s = barrier(_shear(_orient(u, d), UNREACHABLE))
+            s = barrier(fwd(s[None], fl)[0])
+            s = barrier(rev(s[None], fl)[0])
+            return _orient(_unshear(s, w), d)
+
+        return run
+
+    branches = [pair(0), pair(2)]
+
+    def cond(carry):
+        _, quiet, k = carry
+        return (quiet < 2) & (k < 2 * max_rounds)
+
+    def body(carry):
+        u, quiet, k = carry
+        new = lax.switch(k % 2, branches, u)
+        moved = jnp.max(jnp.abs(new - u)) > tol
+        return new, jnp.where(moved, 0, quiet + 1), k + 1
+
+    quiet0 = jnp.where(changed, 0, 2).astype(jnp.int32)
+    u, _, pairs = lax.while_loop(cond, body, (u0, quiet0, jnp.int32(0)))
+    return u, (pairs + 1) // 2
+
+
+def _single(free, source, max_rounds, tol):
+    init = jnp.full(free.shape, UNREACHABLE, jnp.float32)
+    return _solve(free, source, init, jnp.bool_(True), max_rounds, tol)
+
+
+@functools.lru_cache(maxsize=32)
+def _sequential_single(max_rounds: int, tol: float):
+    # Under vmap, solve grid by grid (lax.map): one grid's working set stays in
+    # cache and each grid stops at its own round count (about 6x faster on CPU).
+    return jax.custom_batching.sequential_vmap(
+        lambda f, s: _single(f, s, max_rounds, tol)
+    )
+
+
+def distance_field(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
+                   tol: float = DEFAULT_TOL, return_rounds: bool = False):
+    """Geodesic distance (cells) from ``source`` through ``free`` cells.
+
+    Args:
+      free: bool[H, W], True = traversable.
+      source: bool[H, W], zero-distance cells (only those that are also free count).
+      max_rounds: cap on sweep rounds (4 sweeps each); open maps need 2-3,
+        mazes about one per turn of the longest path.
+      tol: stop when the largest change in a round is below this (cells).
+      return_rounds: also return the number of rounds used (int32).
+
+    Returns:
+      float32[H, W] distances in cells; blocked or unreachable cells hold
+      ``UNREACHABLE``. Jit- and vmap-able; under ``jax.vmap`` grids are solved
+      one after another (``sequential_vmap``), which is the fast layout on CPU.
+    """
+    free = jnp.asarray(free, bool)
+    source = jnp.asarray(source, bool)
+    _check_shapes(free, source)
+    u, rounds = _sequential_single(int(max_rounds), float(tol))(free, source)
+    return (u, rounds) if return_rounds else u
+
+
+def _check_shapes(free, source):
+    if free.ndim < 2 or free.shape != source.shape:
+        raise ValueError(
+            f"free and source must be bool[..., H, W] of one shape; got {free.shape} and {source.shape}"
+        )
+    if free.shape[-1] < 1 or free.shape[-2] < 1:
+        raise ValueError(f"free must have H >= 1 and W >= 1; got {free.shape}")
+
+
+def distance_field_warm(free, source, prev_field, prev_free, prev_source, *,
+                        max_rounds: int = DEFAULT_MAX_ROUNDS, tol: float = DEFAULT_TOL,
+                        return_rounds: bool = False):
+    """Re-solve after the map changed, starting from the previous solution; exact.
+
+    The previous field is an upper bound on the new one only where no newly
+    blocked (or no longer source) cell lies on its upwind dependency chain. Let
+    t be the smallest previous value over such cells: values below t depend only
+    on smaller values, so they stay valid; the rest restart at ``UNREACHABLE``.
+    Sweeping from an upper bound converges to the exact solution. An unchanged
+    map takes zero rounds.
+
+    Args:
+      free, source: bool[H, W], the new map and sources.
+      prev_field: float32[H, W], ``distance_field(prev_free, prev_source)``.
+      prev_free, prev_source: bool[H, W], the map and sources it was solved on.
+    Returns: as ``distance_field``.
+    """
+    free = jnp.asarray(free, bool)
+    source = jnp.asarray(source, bool)
+    prev_free = jnp.asarray(prev_free, bool)
+    prev_source = jnp.asarray(prev_source, bool)
+    _check_shapes(free, source)
+    _check_shapes(prev_free, prev_source)
+    fn = _sequential_warm(int(max_rounds), float(tol))
+    u, rounds = fn(free, source, jnp.asarray(prev_field, jnp.float32), prev_free, prev_source)
+    return (u, rounds) if return_rounds else u
+
+
+def _warm(free, source, prev_field, prev_free, prev_source, max_rounds, tol):
+    src = source & free
+    prev_src = prev_source & prev_free
+    worse = (prev_free & ~free) | (prev_src & ~src)  # cells whose loss can raise distances
+    t = jnp.min(jnp.where(worse, prev_field, jnp.inf))
+    init = jnp.where(prev_field < t, prev_field, UNREACHABLE)
+    changed = jnp.any(free != prev_free) | jnp.any(src != prev_src)
+    return _solve(free, source, init, changed, max_rounds, tol)
+
+
+@functools.lru_cache(maxsize=32)
+def _sequential_warm(max_rounds: int, tol: float):
+    return jax.custom_batching.sequential_vmap(
+        lambda f, s, pf, pfr, ps: _warm(f, s, pf, pfr, ps, max_rounds, tol)
+    )
+
+
+def distance_field_batch(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
+                         tol: float = DEFAULT_TOL, devices=None):
+    """Batched ``distance_field`` for bool[B, H, W] inputs -> float32[B, H, W].
+
+    The batch is split across the available devices (on CPU, start Python with
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` to use both cores;
+    ``snmap`` does this itself) and each device solves its grids one by one.
+    B need not divide evenly: the batch is padded with empty grids.
+    """
+    free = jnp.asarray(free, bool)
+    source = jnp.asarray(source, bool)
+    _check_shapes(free, source)
+    if free.ndim != 3:
+        raise ValueError(f"free must be bool[B, H, W]; got shape {free.shape}")
+    devices = tuple(jax.devices() if devices is None else devices)
+    return _batch_fn(int(max_rounds), float(tol), devices)(free, source)
+
+
+@functools.lru_cache(maxsize=32)
+def _batch_fn(max_rounds: int, tol: float, devices: tuple):
+    single = _sequential_single(max_rounds, tol)
+    per_device = jax.vmap(lambda f, s: single(f, s)[0])
+    n = len(devices)
+    if n == 1:
+        return jax.jit(per_device)
+    mesh = Mesh(np.array(devices), ("b",))
+    sharded = jax.shard_map(per_device, mesh=mesh, in_specs=(PartitionSpec("b"), PartitionSpec("b")),
+                            out_specs=PartitionSpec("b"), check_vma=False)
+
+    @jax.jit
+    def run(free, source):
+        b = free.shape[0]
+        pad = (-b) % n
+        if pad:
+            free = jnp.concatenate([free, jnp.zeros((pad,) + free.shape[1:], bool)])
+            source = jnp.concatenate([source, jnp.zeros((pad,) + source.shape[1:], bool)])
+        return sharded(free, source)[:b]
+
+    return run
+
+
+def reachable(field):
+    """bool mask of cells with a finite distance (field below UNREACHABLE / 2)."""
+    return field < _REACH_LIMIT

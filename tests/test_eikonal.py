@@ -1,0 +1,240 @@
+"""The Eikonal solver against scikit-fmm, closed-form geometry and itself (warm vs cold)."""
+
+import numpy as np
+import pytest
+import skfmm
+
+import jax
+import jax.numpy as jnp
+
+from experiments.bench import door_map
+from sncore.eikonal import (UNREACHABLE, distance_field, distance_field_batch,
+                            distance_field_warm, reachable)
+
+H, W = 40, 56  # one small non-square shape for most tests: one compile
+
+
+def skfmm_ref(free, source):
+    """skfmm order-1 distances with masked blocked cells; (values, reachable mask)."""
+    phi = np.ma.MaskedArray(np.where(source & free, 0.0, 1.0), mask=~free)
+    d = skfmm.distance(phi, dx=1.0, order=1)
+    m = ~np.ma.getmaskarray(d)
+    return np.where(m, d.data, UNREACHABLE), m
+
+
+def random_blocks(rng, h, w):
+    free = rng.random((h, w)) > 0.3
+    src = np.zeros((h, w), bool)
+    src[h // 2, w // 2] = True
+    free[h // 2, w // 2] = True
+    return free, src
+
+
+def corridors(rng, h, w):
+    free = np.zeros((h, w), bool)
+    for r in range(2, h - 2, 6):
+        free[r:r + 2, 1:-1] = True  # horizontal corridors 2 cells wide
+    for k, r in enumerate(range(2, h - 8, 6)):
+        c = 2 if k % 2 == 0 else w - 4
+        free[r:r + 8, c:c + 2] = True  # alternate connectors: a zig-zag
+    src = np.zeros((h, w), bool)
+    src[2, 2:5] = True  # several source cells
+    return free, src
+
+
+def maze(rng, h, w):
+    """Recursive-backtracker maze on a cell lattice of pitch 2 (1-cell corridors)."""
+    free = np.zeros((h, w), bool)
+    ch, cw = (h - 1) // 2, (w - 1) // 2
+    seen = np.zeros((ch, cw), bool)
+    stack = [(0, 0)]
+    seen[0, 0] = True
+    free[1, 1] = True
+    while stack:
+        y, x = stack[-1]
+        nbrs = [(y + dy, x + dx) for dy, dx in ((1, 0), (-1, 0), (0, 1), (0, -1))
+                if 0 <= y + dy < ch and 0 <= x + dx < cw and not seen[y + dy, x + dx]]
+        if not nbrs:
+            stack.pop()
+            continue
+        ny, nx = nbrs[rng.integers(len(nbrs))]
+        seen[ny, nx] = True
+        free[2 * ny + 1, 2 * nx + 1] = True
+        free[y + ny + 1, x + nx + 1] = True
+        stack.append((ny, nx))
+    src = np.zeros((h, w), bool)
+    src[1, 1] = True
+    return free, src
+
+
+def pockets(rng, h, w):
+    free, src = door_map(rng, h, w, n_walls=3)
+    # a closed box: its inside is cut off from everything
+    free[5:15, 5:5 + 12] = False
+    free[7:13, 7:15] = True
+    src[:] = False
+    src[h - 3, w - 3] = True
+    free[h - 3, w - 3] = True
+    return free, src
+
+
+GENERATORS = {
+    "doors": lambda rng, h, w: door_map(rng, h, w, n_walls=int(rng.integers(2, 6))),
+    "blocks": random_blocks,
+    "corridors": corridors,
+    "maze": maze,
+    "pockets": pockets,
+}
+
+
+@pytest.fixture(scope="module")
+def random_maps():
+    rng = np.random.default_rng(1234)
+    maps = []
+    for name, gen in GENERATORS.items():
+        for _ in range(6):
+            maps.append((name,) + gen(rng, H, W))
+    return maps
+
+
+@pytest.fixture(scope="module")
+def solved(random_maps):
+    free = np.stack([m[1] for m in random_maps])
+    src = np.stack([m[2] for m in random_maps])
+    return np.asarray(distance_field_batch(free, src, max_rounds=200))
+
+
+def test_matches_skfmm_order1(random_maps, solved):
+    for k, (name, free, src) in enumerate(random_maps):
+        ref, ref_reach = skfmm_ref(free, src)
+        got = solved[k]
+        assert np.array_equal(np.asarray(reachable(got)), ref_reach), name
+        assert np.all(got[~ref_reach] == UNREACHABLE), name
+        err = np.abs(got[ref_reach] - ref[ref_reach]).max()
+        assert err <= 0.01, (name, err)
+
+
+def test_maps_are_nontrivial(random_maps, solved):
+    # guard against generators that make the comparison vacuous
+    assert any((~np.asarray(reachable(s)) & f).any() for (_, f, _), s in zip(random_maps, solved))
+    assert max(s[np.asarray(reachable(s))].max() for s in solved) > 100  # the maze winds
+
+
+def test_free_space_vs_euclidean():
+    n = 121
+    free = np.ones((n, n), bool)
+    src = np.zeros((n, n), bool)
+    src[60, 60] = True
+    d = np.asarray(distance_field(free, src))
+    yy, xx = np.mgrid[:n, :n]
+    exact = np.hypot(yy - 60, xx - 60)
+    err = d - exact
+    assert np.abs(err).max() <= 1.6
+    far = exact > 50
+    assert (np.abs(err[far]) / exact[far]).max() <= 0.025
+    # first-order upwind overestimates off the axes and is exact along them
+    assert np.allclose(d[60, :], np.abs(np.arange(n) - 60), atol=1e-4)
+
+
+def test_tiny_known_answers():
+    free = np.ones((3, 3), bool)
+    src = np.zeros((3, 3), bool)
+    src[0, 0] = True
+    d = np.asarray(distance_field(free, src))
+    assert d[0, 1] == pytest.approx(1.0) and d[1, 0] == pytest.approx(1.0)
+    # Godunov at (1,1) from a = b = 1: (2 + sqrt(2)) / 2
+    assert d[1, 1] == pytest.approx((2 + np.sqrt(2)) / 2, abs=1e-5)
+    # a wall with no door: the far side is unreachable
+    free2 = np.ones((4, 5), bool)
+    free2[:, 2] = False
+    src2 = np.zeros((4, 5), bool)
+    src2[1, 0] = True
+    d2 = np.asarray(distance_field(free2, src2))
+    assert np.all(d2[:, 2:] == UNREACHABLE)
+    assert d2[1, 1] == pytest.approx(1.0)
+
+
+def test_warm_start_equals_cold(random_maps, solved):
+    rng = np.random.default_rng(7)
+    warm = jax.jit(lambda f, s, pf, pfr, ps: distance_field_warm(f, s, pf, pfr, ps, max_rounds=200,
+                                                                 return_rounds=True))
+    cold = jax.jit(lambda f, s: distance_field(f, s, max_rounds=200))
+    for k, (name, free, src) in enumerate(random_maps[::3]):
+        prev = solved[3 * k]
+        new_free = free.copy()
+        ys, xs = rng.integers(0, H, 25), rng.integers(0, W, 25)
+        new_free[ys, xs] = ~new_free[ys, xs]  # random insertions and removals
+        if k % 2:  # a new obstacle blob on the source's path
+            y, x = np.argwhere(free)[rng.integers(free.sum())]
+            new_free[max(0, y - 2):y + 3, max(0, x - 2):x + 3] = False
+        got, _ = warm(new_free, src, prev, free, src)
+        want = cold(new_free, src)
+        np.testing.assert_allclose(np.asarray(got), np.asarray(want), atol=1e-4, err_msg=name)
+    # unchanged map: zero rounds, same field
+    got, rounds = warm(random_maps[0][1], random_maps[0][2], solved[0], random_maps[0][1],
+                       random_maps[0][2])
+    assert int(rounds) == 0
+    np.testing.assert_array_equal(np.asarray(got), solved[0])
+
+
+def test_naive_warm_start_would_be_wrong(random_maps, solved):
+    # The reset rule matters: sweeping the old field after adding an obstacle on
+    # the path leaves values that are too small. The solver must not do that.
+    free = np.ones((H, W), bool)
+    src = np.zeros((H, W), bool)
+    src[20, 5] = True
+    old = np.asarray(distance_field(free, src))
+    new_free = free.copy()
+    new_free[5:35, 20] = False  # a wall across the path
+    from sncore.eikonal import _solve
+    naive, _ = _solve(jnp.asarray(new_free), jnp.asarray(src), jnp.asarray(old), jnp.bool_(True),
+                      200, 1e-4)  # sweep from the old field without the reset
+    naive = np.asarray(naive)
+    good = np.asarray(distance_field_warm(new_free, src, old, free, src))
+    cold = np.asarray(distance_field(new_free, src))
+    assert np.abs(naive - cold)[new_free].max() > 1.0
+    np.testing.assert_allclose(good, cold, atol=1e-4)
+
+
+def test_batch_equals_loop_and_vmap(random_maps, solved):
+    single = jax.jit(lambda f, s: distance_field(f, s, max_rounds=200))
+    for k in range(0, len(random_maps), 5):
+        _, free, src = random_maps[k]
+        np.testing.assert_array_equal(np.asarray(single(free, src)), solved[k])
+    free = np.stack([m[1] for m in random_maps[:5]])
+    src = np.stack([m[2] for m in random_maps[:5]])
+    vm = jax.jit(jax.vmap(lambda f, s: distance_field(f, s, max_rounds=200)))(free, src)
+    np.testing.assert_array_equal(np.asarray(vm), solved[:5])
+    # odd batch sizes are padded across devices and give the same answer
+    odd = distance_field_batch(free[:3], src[:3], max_rounds=200)
+    np.testing.assert_array_equal(np.asarray(odd), solved[:3])
+
+
+def test_compiles_once_per_shape():
+    traces = []
+
+    @jax.jit
+    def f(free, src):
+        traces.append(free.shape)
+        return distance_field(free, src)
+
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        f(*door_map(rng, 24, 30))
+    assert len(traces) == 1
+    f(*door_map(rng, 30, 24))
+    assert len(traces) == 2
+
+
+def test_bad_input_is_rejected():
+    with pytest.raises(ValueError, match="one shape"):
+        distance_field(np.ones((4, 5), bool), np.ones((5, 4), bool))
+    with pytest.raises(ValueError, match=r"bool\[B, H, W\]"):
+        distance_field_batch(np.ones((4, 5), bool), np.ones((4, 5), bool))
+
+
+def test_no_nan_with_nothing_reachable():
+    d = np.asarray(distance_field(np.zeros((6, 7), bool), np.zeros((6, 7), bool)))
+    assert np.all(d == UNREACHABLE)
+    d = np.asarray(distance_field(np.ones((6, 7), bool), np.zeros((6, 7), bool)))
+    assert np.all(d == UNREACHABLE) and np.isfinite(d).all()

@@ -1,0 +1,140 @@
+"""Frozen, validated configuration of the simulator. Metres, radians and steps inside."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+
+def _check(name: str, value, lo, hi, *, lo_open: bool = False):
+    ok = (value > lo if lo_open else value >= lo) and value <= hi
+    if not ok or (isinstance(value, float) and math.isnan(value)):
+        left = "(" if lo_open else "["
+        raise ValueError(f"{name} must be in {left}{lo}, {hi}]; got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraConfig:
+    """Pinhole depth camera on the robot (defaults: the released code's camera, downsampled)."""
+
+    width: int = 80  # pixels; 80x60 keeps a 256-episode step fast (the released code uses 160x120)
+    height: int = 60
+    hfov_deg: float = 79.0
+    height_m: float = 0.88  # camera height above the floor
+    tilt_deg: float = 0.0  # downward tilt; only 0 is rendered for now (see envs/raycast.py)
+    max_depth_m: float = 5.0
+    min_depth_m: float = 0.0
+    noise_std_m: float = 0.0  # additive Gaussian noise on valid pixels
+
+    def __post_init__(self):
+        _check("camera.width", self.width, 4, 640)
+        _check("camera.height", self.height, 4, 480)
+        _check("camera.hfov_deg", self.hfov_deg, 10.0, 170.0)
+        _check("camera.height_m", self.height_m, 0.05, 2.4)
+        _check("camera.tilt_deg", self.tilt_deg, 0.0, 0.0)
+        _check("camera.max_depth_m", self.max_depth_m, 0.5, 20.0)
+        _check("camera.min_depth_m", self.min_depth_m, 0.0, self.max_depth_m)
+        _check("camera.noise_std_m", self.noise_std_m, 0.0, 1.0)
+
+    @property
+    def focal_px(self) -> float:
+        return 0.5 * self.width / math.tan(math.radians(self.hfov_deg) / 2)
+
+
+@dataclasses.dataclass(frozen=True)
+class RobotConfig:
+    radius_m: float = 0.25
+    forward_m: float = 0.25
+    turn_deg: float = 15.0
+
+    def __post_init__(self):
+        _check("robot.radius_m", self.radius_m, 0.05, 1.0)
+        _check("robot.forward_m", self.forward_m, 0.01, 1.0)
+        _check("robot.turn_deg", self.turn_deg, 1.0, 90.0)
+
+
+@dataclasses.dataclass(frozen=True)
+class HumanConfig:
+    max_humans: int = 6  # slots; the count per episode scales with free area within [min, max]
+    min_humans: int = 2
+    fixed_count: int = -1  # >= 0 overrides the area rule (0 = no humans)
+    radius_m: float = 0.3
+    height_m: float = 1.7
+    speed_lo: float = 0.8  # speed factor range, times the robot's forward step
+    speed_hi: float = 1.2
+    waypoints: int = 3  # route: waypoint 0 -> 1 -> ... -> K-1 -> 0 ...
+    stand_max_steps: int = 12  # standing time at a waypoint, uniform in [0, this]
+    area_per_human_m2: float = 20.0
+    on_path_prob: float = 0.7  # chance a waypoint is drawn near the robot's shortest path
+    react_to_robot: bool = False  # if True a human waits while the robot is close ahead
+    route_res_m: float = 0.10  # grid of the humans' route fields
+
+    def __post_init__(self):
+        _check("humans.max_humans", self.max_humans, 0, 16)
+        _check("humans.min_humans", self.min_humans, 0, self.max_humans)
+        _check("humans.fixed_count", self.fixed_count, -1, self.max_humans)
+        _check("humans.radius_m", self.radius_m, 0.05, 1.0)
+        _check("humans.height_m", self.height_m, 0.5, 2.5)
+        _check("humans.speed_lo", self.speed_lo, 0.0, 3.0)
+        _check("humans.speed_hi", self.speed_hi, self.speed_lo, 3.0)
+        _check("humans.waypoints", self.waypoints, 2, 8)
+        _check("humans.stand_max_steps", self.stand_max_steps, 0, 200)
+        _check("humans.area_per_human_m2", self.area_per_human_m2, 1.0, 1000.0)
+        _check("humans.on_path_prob", self.on_path_prob, 0.0, 1.0)
+        _check("humans.route_res_m", self.route_res_m, 0.05, 0.5)
+
+
+@dataclasses.dataclass(frozen=True)
+class SceneConfig:
+    scenario: str = "apartments"  # or "buildings"
+    size_m: float = 12.8  # square scene edge
+    resolution_m: float = 0.05  # metres per cell
+    wall_height_m: float = 2.5
+    door_m: float = 0.9
+    furniture: int = 8  # furniture pieces tried per scene
+    geodesic_min_m: float = 3.0  # start-goal geodesic distance range
+    geodesic_max_m: float = 10.0
+
+    def __post_init__(self):
+        if self.scenario not in SCENARIOS:
+            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}; got {self.scenario!r}")
+        _check("scene.size_m", self.size_m, 4.0, 40.0)
+        _check("scene.resolution_m", self.resolution_m, 0.02, 0.2)
+        _check("scene.wall_height_m", self.wall_height_m, 1.0, 5.0)
+        _check("scene.door_m", self.door_m, 0.6, 3.0)
+        _check("scene.furniture", self.furniture, 0, 32)
+        _check("scene.geodesic_min_m", self.geodesic_min_m, 0.0, 100.0)
+        _check("scene.geodesic_max_m", self.geodesic_max_m, self.geodesic_min_m, 100.0, lo_open=True)
+
+    @property
+    def cells(self) -> int:
+        return int(round(self.size_m / self.resolution_m))
+
+
+SCENARIOS = {"apartments": {}, "buildings": {"size_m": 16.0, "geodesic_max_m": 14.0}}
+
+
+@dataclasses.dataclass(frozen=True)
+class EnvConfig:
+    scene: SceneConfig = SceneConfig()
+    robot: RobotConfig = RobotConfig()
+    camera: CameraConfig = CameraConfig()
+    humans: HumanConfig = HumanConfig()
+    max_steps: int = 500
+    success_m: float = 0.2
+    psc_m: float = 1.0
+    humans_in_view_only: bool = False  # observation lists only humans in FOV and range
+
+    def __post_init__(self):
+        _check("max_steps", self.max_steps, 1, 100000)
+        _check("success_m", self.success_m, 0.01, 5.0)
+        _check("psc_m", self.psc_m, 0.0, 10.0)
+
+
+def scenario_config(name: str, **scene_overrides) -> SceneConfig:
+    """The SceneConfig of a named scenario family, with overrides."""
+    if name not in SCENARIOS:
+        raise ValueError(f"--scenario must be one of {sorted(SCENARIOS)}; got {name!r}")
+    kw = dict(SCENARIOS[name])
+    kw.update(scene_overrides)
+    return SceneConfig(scenario=name, **kw)

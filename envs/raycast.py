@@ -1,0 +1,119 @@
+"""2.5D depth rendering: exact ray-grid traversal per image column plus analytic human cylinders.
+
+World: a height grid heights[H, W] (metres; 0 = floor, row = y, column = x, cell (r, c)
+centred at (c * res, r * res)), humans as vertical cylinders. Camera: pinhole, zero tilt,
+at ``height_m`` above the floor, looking along the robot's heading.
+
+For column u the rays of all its pixels share one horizontal direction (zero tilt), at
+angle alpha_u = atan((c_x - u) / f) left of the heading. Along it, the cells crossed and the
+distance t_k at which each is entered are exact (all x and y grid-line crossings, sorted).
+The ray of pixel (u, v) has slope s_v = -(v - c_y) / (f * sqrt(1 + x_u^2)) (height gained per
+metre travelled horizontally); it hits cell k's face iff h_cam + s_v t_k <= top_k, i.e.
+s_v <= (top_k - h_cam) / t_k, and the first such k is a ``searchsorted`` in the running
+maximum of that quantity. The floor is hit at t = h_cam / -s_v. The output is z-depth (along
+the optical axis) t cos(alpha_u), as Habitat renders it; pixels with no return within
+``max_depth_m`` are 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+
+__all__ = ["render_depth", "camera_rays"]
+
+
+def camera_rays(cam):
+    """Per-column angles alpha[w] (rad, left positive) and per-pixel slopes s[h, w]."""
+    f = cam.focal_px
+    cx, cy = (cam.width - 1) / 2.0, (cam.height - 1) / 2.0
+    u = jnp.arange(cam.width, dtype=jnp.float32)
+    v = jnp.arange(cam.height, dtype=jnp.float32)
+    xu = (u - cx) / f
+    alpha = -jnp.arctan(xu)
+    slope = -((v[:, None] - cy) / f) / jnp.sqrt(1.0 + xu[None, :] ** 2)
+    return alpha, slope
+
+
+def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
+    """Entry distances t[w, K] (m) and top heights top[w, K] of the cells each column ray crosses.
+
+    The grid lines are at (c + 1/2) res in x and (r + 1/2) res in y; beyond the map every
+    cell counts as a wall of height 1e3 (nothing is seen through the map edge).
+    """
+    H, W = heights.shape
+    x0, y0 = origin_xy
+    dx, dy = heading_dirs[:, 0], heading_dirs[:, 1]  # [w]
+    k = jnp.arange(n_cross, dtype=jnp.float32)
+    # next grid lines in x: first boundary ahead, then every res
+    gx = x0 / res + 0.5
+    bx = jnp.where(dx > 0, jnp.floor(gx) + 1.0, jnp.floor(gx))
+    gy = y0 / res + 0.5
+    by = jnp.where(dy > 0, jnp.floor(gy) + 1.0, jnp.floor(gy))
+    sx = jnp.where(dx > 0, 1.0, -1.0)
+    sy = jnp.where(dy > 0, 1.0, -1.0)
+    safe_dx = jnp.where(jnp.abs(dx) < 1e-9, 1e-9, dx)
+    safe_dy = jnp.where(jnp.abs(dy) < 1e-9, 1e-9, dy)
+    tx = ((bx[:, None] + sx[:, None] * k[None, :]) - gx) * res / safe_dx[:, None]
+    ty = ((by[:, None] + sy[:, None] * k[None, :]) - gy) * res / safe_dy[:, None]
+    tx = jnp.where(tx > 0, tx, jnp.inf)
+    ty = jnp.where(ty > 0, ty, jnp.inf)
+    t = jnp.sort(jnp.concatenate([tx, ty], axis=1), axis=1)[:, :n_cross]  # [w, K]
+    # the cell entered at t_k: probe just past the crossing
+    probe = t + 1e-4 * res
+    px = x0 + probe * dx[:, None]
+    py = y0 + probe * dy[:, None]
+    c = jnp.round(px / res).astype(jnp.int32)
+    r = jnp.round(py / res).astype(jnp.int32)
+    inside = (c >= 0) & (c < W) & (r >= 0) & (r < H)
+    top = jnp.where(inside, heights[jnp.clip(r, 0, H - 1), jnp.clip(c, 0, W - 1)], 1e3)
+    top = jnp.where(jnp.isfinite(t), top, 0.0)
+    return t, top
+
+
+def _human_hits(origin_xy, dirs, centres, valid, radius):
+    """Entry distance t[w, N] (m) of each column ray into each human's circle (inf if none)."""
+    rel = centres - jnp.stack(origin_xy)[None, :]  # [N, 2]
+    b = dirs @ rel.T  # [w, N]: projection of each centre on each ray
+    c2 = jnp.sum(rel * rel, axis=-1)[None, :] - radius ** 2
+    disc = b * b - c2
+    t = b - jnp.sqrt(jnp.maximum(disc, 0.0))
+    hit = (disc >= 0) & (t > 0) & valid[None, :]
+    return jnp.where(hit, t, jnp.inf)
+
+
+def render_depth(cam, heights, res, pose, human_xy, human_valid, human_radius, human_height,
+                 key=None):
+    """Z-depth image float32[cam.height, cam.width] in metres (0 = no return).
+
+    heights: float32[H, W] metres; res: metres per cell; pose: [3] (x, y, heading);
+    human_xy: [N, 2]; human_valid: bool[N]. With ``cam.noise_std_m`` > 0 and a key,
+    Gaussian noise is added to valid pixels.
+    """
+    alpha, slope = camera_rays(cam)
+    theta = pose[2] + alpha
+    dirs = jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=-1)  # [w, 2]
+    cos_a = jnp.cos(alpha)
+    reach = cam.max_depth_m / math.cos(math.radians(cam.hfov_deg) / 2)
+    n_cross = int(math.ceil(math.sqrt(2.0) * reach / res)) + 2
+    t, top = _column_cells(heights, res, (pose[0], pose[1]), dirs, n_cross)
+    h = cam.height_m
+    val = jnp.where(jnp.isfinite(t), (top - h) / jnp.maximum(t, 1e-6), -jnp.inf)  # [w, K]
+    run = jax.lax.cummax(val, axis=1)
+    # first k with run[k] >= slope[v, u]
+    idx = jax.vmap(lambda r, s: jnp.searchsorted(r, s, side="left"), in_axes=(0, 1), out_axes=1)(run, slope)
+    t_pad = jnp.concatenate([t, jnp.full((t.shape[0], 1), jnp.inf)], axis=1)
+    t_wall = t_pad[jnp.arange(t.shape[0])[None, :], idx]  # [h, w]
+    t_floor = jnp.where(slope < 0, h / jnp.maximum(-slope, 1e-9), jnp.inf)
+    th = _human_hits((pose[0], pose[1]), dirs, human_xy, human_valid, human_radius)  # [w, N]
+    hum_top = (human_height - h) / jnp.maximum(th, 1e-6)  # [w, N]
+    hum_ok = slope[:, :, None] <= hum_top[None, :, :]
+    t_h = jnp.min(jnp.where(hum_ok, th[None, :, :], jnp.inf), axis=-1)
+    t_hit = jnp.minimum(jnp.minimum(t_wall, t_floor), t_h)
+    z = t_hit * cos_a[None, :]
+    ok = (z <= cam.max_depth_m) & (z >= cam.min_depth_m) & jnp.isfinite(z)
+    if cam.noise_std_m > 0 and key is not None:
+        z = z + cam.noise_std_m * jax.random.normal(key, z.shape)
+    return jnp.where(ok, z, 0.0).astype(jnp.float32)

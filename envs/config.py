@@ -64,8 +64,8 @@ class HumanConfig:
     speed_hi: float = 1.2
     waypoints: int = 3  # route: waypoint 0 -> 1 -> ... -> K-1 -> 0 ...
     stand_max_steps: int = 12  # standing time at a waypoint, uniform in [0, this]
-    area_per_human_m2: float = 20.0
-    on_path_prob: float = 0.7  # chance a waypoint is drawn near the robot's shortest path
+    area_per_human_m2: float = 35.0  # calibrated: A* then collides in about half the episodes
+    on_path_prob: float = 0.3  # chance a waypoint is drawn near the robot's shortest path
     react_to_robot: bool = False  # if True a human waits while the robot is close ahead
     route_res_m: float = 0.10  # grid of the humans' route fields
 

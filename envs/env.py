@@ -1,0 +1,160 @@
+"""The social-navigation environment as a brax ``Env``, and a batched lockstep rollout.
+
+All state lives in ``State.pipeline_state`` (a ``SimState``), so brax's wrappers work.
+Actions: 0 stop, 1 forward, 2 turn left, 3 turn right. An episode ends on stop, on a human
+collision (centres closer than robot + human radius) or after ``max_steps`` steps.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+from brax.envs.base import Env, State
+
+from envs.config import EnvConfig
+from envs.episode import Episode, _coarse_factor, sample_episode
+from envs.floorplan import generate
+from envs.geometry import disk_clear
+from envs.humans import HumanState, init_humans, step_humans
+from envs.raycast import render_depth
+
+__all__ = ["SimState", "SocialNavEnv", "STOP", "FORWARD", "LEFT", "RIGHT"]
+
+STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
+
+
+@flax.struct.dataclass
+class SimState:
+    ep: Episode
+    humans: HumanState
+    pose: jax.Array  # [3] x, y (m), heading (rad)
+    t: jax.Array  # int32 steps taken
+    done: jax.Array  # bool
+    stopped: jax.Array  # bool: the robot called stop
+    collided: jax.Array  # bool: human collision
+    blocked: jax.Array  # bool: the last forward step was blocked
+    path_m: jax.Array  # path length walked
+    psc_steps: jax.Array  # steps with every human >= psc_m away
+    min_human_m: jax.Array  # closest approach to any human
+    bumps: jax.Array  # int32 blocked forward steps
+    key: jax.Array
+
+
+def _wrap(a):
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+class SocialNavEnv(Env):
+    """Point-goal navigation among walking humans on procedural (or fixed) floor plans.
+
+    Args:
+      cfg: EnvConfig.
+      heights: optional float32[H, W] fixed floor plan (m); default: a new procedural plan
+        of ``cfg.scene.scenario`` per episode.
+    """
+
+    def __init__(self, cfg: EnvConfig = EnvConfig(), heights=None):
+        self.cfg = cfg
+        self.res = cfg.scene.resolution_m
+        self.fixed = None if heights is None else jnp.asarray(heights, jnp.float32)
+        self.f = _coarse_factor(cfg)
+
+    # brax Env interface ---------------------------------------------------------------
+    @property
+    def observation_size(self):
+        c = self.cfg.camera
+        return {"depth": (c.height, c.width), "pose": (3,), "goal": (2,)}
+
+    @property
+    def action_size(self) -> int:
+        return 1
+
+    @property
+    def backend(self) -> str:
+        return "jax"
+
+    def reset(self, rng) -> State:
+        k_plan, k_ep, k_h, k_s = jax.random.split(rng, 4)
+        heights = generate(k_plan, self.cfg.scene) if self.fixed is None else self.fixed
+        ep = sample_episode(k_ep, heights, self.cfg, self.res)
+        hs = init_humans(k_h, ep, self.cfg)
+        n = ep.human_valid.shape[0]
+        d0 = self._human_dist(ep.start[:2], hs, ep)
+        sim = SimState(ep=ep, humans=hs, pose=ep.start, t=jnp.int32(0), done=jnp.bool_(False),
+                       stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
+                       path_m=jnp.float32(0.0), psc_steps=jnp.int32(0), min_human_m=d0,
+                       bumps=jnp.int32(0), key=k_s)
+        del n
+        return State(pipeline_state=sim, obs=self.observe(sim), reward=jnp.float32(0.0),
+                     done=jnp.float32(0.0), metrics={}, info={})
+
+    def step(self, state: State, action) -> State:
+        sim = state.pipeline_state
+        new = self.sim_step(sim, jnp.asarray(action, jnp.int32).reshape(()))
+        # finished episodes stay as they are (masking, as brax's EvalWrapper expects)
+        new = jax.tree_util.tree_map(lambda a, b: jnp.where(sim.done, a, b), sim, new)
+        reward = -0.01 + jnp.where(new.done & ~sim.done & self.success(new), 1.0, 0.0)
+        return state.replace(pipeline_state=new, obs=self.observe(new), reward=reward,
+                             done=new.done.astype(jnp.float32))
+
+    # simulation ---------------------------------------------------------------------------
+    def _human_dist(self, xy, hs, ep):
+        d = jnp.linalg.norm(hs.xy - xy[None, :], axis=-1)
+        return jnp.min(jnp.where(ep.human_valid, d, jnp.inf))
+
+    def sim_step(self, sim: SimState, action) -> SimState:
+        cfg, rc = self.cfg, self.cfg.robot
+        k_h, k_next = jax.random.split(sim.key)
+        x, y, th = sim.pose[0], sim.pose[1], sim.pose[2]
+        turn = jnp.deg2rad(rc.turn_deg)
+        th_new = _wrap(th + jnp.where(action == LEFT, turn, 0.0) - jnp.where(action == RIGHT, turn, 0.0))
+        fwd = action == FORWARD
+        d = jnp.array([jnp.cos(th), jnp.sin(th)])
+        # Like Habitat's navmesh, a step that would hit something slides along it: try the
+        # full step, else its x or its y component alone. The disk must be clear at the end
+        # and along the way (no tunnelling through thin walls).
+        frac = jnp.array([[0.25], [0.5], [0.75], [1.0]])
+        steps = rc.forward_m * jnp.stack([d, d * jnp.array([1.0, 0.0]), d * jnp.array([0.0, 1.0])])
+        ok = jax.vmap(lambda v: jnp.all(disk_clear(sim.ep.clear_m, self.res, sim.pose[:2][None, :] + frac * v[None, :],
+                                                   rc.radius_m)))(steps)
+        pick = jnp.argmax(ok)
+        delta = jnp.where(fwd & jnp.any(ok), steps[pick], 0.0)
+        moved = jnp.linalg.norm(delta)
+        xy = sim.pose[:2] + delta
+        blocked = fwd & (moved < 0.6 * rc.forward_m)  # the released code's test (0.15 of 0.25 m)
+        pose = jnp.array([xy[0], xy[1], th_new])
+        hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.f)
+        dmin = self._human_dist(xy, hs, sim.ep)
+        collided = dmin < rc.radius_m + cfg.humans.radius_m
+        stopped = action == STOP
+        t = sim.t + 1
+        done = stopped | collided | (t >= cfg.max_steps)
+        return SimState(ep=sim.ep, humans=hs, pose=pose, t=t, done=done, stopped=stopped,
+                        collided=collided, blocked=blocked,
+                        path_m=sim.path_m + moved,
+                        psc_steps=sim.psc_steps + (dmin >= cfg.psc_m).astype(jnp.int32),
+                        min_human_m=jnp.minimum(sim.min_human_m, dmin),
+                        bumps=sim.bumps + blocked.astype(jnp.int32), key=k_next)
+
+    def success(self, sim: SimState):
+        dist = jnp.linalg.norm(sim.pose[:2] - sim.ep.goal)
+        return sim.stopped & ~sim.collided & (dist <= self.cfg.success_m)
+
+    def observe(self, sim: SimState):
+        cfg = self.cfg
+        ep, hs = sim.ep, sim.humans
+        depth = render_depth(cfg.camera, ep.heights, self.res, sim.pose, hs.xy, ep.human_valid,
+                             cfg.humans.radius_m, cfg.humans.height_m,
+                             key=jax.random.fold_in(sim.key, 7))
+        valid = ep.human_valid
+        if cfg.humans_in_view_only:
+            rel = hs.xy - sim.pose[None, :2]
+            ang = _wrap(jnp.arctan2(rel[:, 1], rel[:, 0]) - sim.pose[2])
+            valid = valid & (jnp.abs(ang) <= jnp.deg2rad(cfg.camera.hfov_deg) / 2) & (
+                jnp.linalg.norm(rel, axis=-1) <= cfg.camera.max_depth_m)
+        return {"depth": depth, "pose": sim.pose, "goal": ep.goal,
+                "humans_xy": hs.xy, "humans_heading": hs.heading, "humans_valid": valid,
+                "blocked": sim.blocked, "t": sim.t}

@@ -1,0 +1,126 @@
+"""Episode sampling inside JAX: start, goal, geodesic distance and the humans' routes.
+
+Rejection sampling under jit: candidates are scored as masks and one valid cell is drawn
+with a Gumbel-style argmax; ``ok`` flags an episode for which no valid draw existed.
+"""
+
+from __future__ import annotations
+
+import flax.struct
+import jax
+import jax.numpy as jnp
+
+from envs.geometry import clearance, random_cell
+from sncore.eikonal import distance_field, reachable
+
+__all__ = ["Episode", "sample_episode"]
+
+
+@flax.struct.dataclass
+class Episode:
+    heights: jax.Array  # float32[H, W] m
+    clear_m: jax.Array  # float32[H, W] distance to the nearest occupied cell centre, m (capped)
+    goal_field: jax.Array  # float32[H, W] cells, geodesic distance to the goal on the map inflated by the robot
+    start: jax.Array  # [3] x, y (m), heading (rad)
+    goal: jax.Array  # [2] m
+    geodesic_m: jax.Array  # scalar
+    human_valid: jax.Array  # bool[N]
+    human_speed: jax.Array  # [N] m per step
+    human_wp: jax.Array  # [N, K, 2] waypoint positions, m
+    human_fields: jax.Array  # [N, K, h, w] coarse route fields (coarse cells) toward each waypoint
+    ok: jax.Array  # bool: every draw found a valid candidate
+
+
+def _coarse_factor(cfg_env):
+    return max(1, int(round(cfg_env.humans.route_res_m / cfg_env.scene.resolution_m)))
+
+
+def sample_episode(key, heights, cfg_env, res: float):
+    """Draw one episode on the floor plan ``heights`` (float32[H, W], m)."""
+    hc, rc = cfg_env.humans, cfg_env.robot
+    H, W = heights.shape
+    occ = heights > 0
+    clear = clearance(occ, res)
+    margin = 1.4143 * res  # disk-vs-grid test is conservative by this much
+    walk_r = clear - margin >= rc.radius_m
+    k_goal, k_start, k_head, k_h = jax.random.split(key, 4)
+
+    # goal, then a start at the wanted geodesic distance; retry a few goals
+    lo, hi = cfg_env.scene.geodesic_min_m / res, cfg_env.scene.geodesic_max_m / res
+
+    def attempt(carry, k):
+        found, g, s, field = carry
+        k1, k2 = jax.random.split(k)
+        gr, gc, okg = random_cell(k1, walk_r)
+        src = jnp.zeros((H, W), bool).at[gr, gc].set(True)
+        f = distance_field(walk_r, src)
+        cand = walk_r & (f >= lo) & (f <= hi)
+        sr, sc, oks = random_cell(k2, cand)
+        take = ~found & okg & oks
+        g = jnp.where(take, jnp.array([gr, gc]), g)
+        s = jnp.where(take, jnp.array([sr, sc]), s)
+        field = jnp.where(take, f, field)
+        return (found | take, g, s, field), None
+
+    init = (jnp.bool_(False), jnp.zeros(2, jnp.int32), jnp.zeros(2, jnp.int32),
+            jnp.zeros((H, W), jnp.float32))
+    (found, g, s, goal_field), _ = jax.lax.scan(attempt, init, jax.random.split(k_goal, 4))
+    goal = jnp.array([g[1], g[0]], jnp.float32) * res
+    heading = jax.random.uniform(k_head, (), minval=-jnp.pi, maxval=jnp.pi)
+    start = jnp.array([s[1] * res, s[0] * res, heading], jnp.float32)
+    geodesic_m = goal_field[s[0], s[1]] * res
+
+    # humans: routes on a coarse grid, biased to cross the robot's shortest path
+    f = _coarse_factor(cfg_env)
+    src_s = jnp.zeros((H, W), bool).at[s[0], s[1]].set(True)
+    start_field = distance_field(walk_r, src_s)
+    on_path = (goal_field + start_field) <= goal_field[s[0], s[1]] + 1.0 / res
+    walk_h = (clear - margin >= hc.radius_m)
+    cw = walk_h[::f, ::f]
+    cpath = on_path[::f, ::f] & cw
+    h, w = cw.shape
+    cyy, cxx = jnp.mgrid[:h, :w]
+    cpos = jnp.stack([cxx, cyy], -1).astype(jnp.float32) * (f * res)  # world xy of coarse cells
+    robot_far = jnp.linalg.norm(cpos - start[None, None, :2], axis=-1) > 2.0
+    # the humans' space: coarse cells connected to the robot's start
+    s_c = jnp.zeros((h, w), bool).at[s[0] // f, s[1] // f].set(True)
+    comp = reachable(distance_field(cw | s_c, s_c)) & cw
+    N, K = hc.max_humans, hc.waypoints
+    free_area = jnp.sum(walk_h) * res * res
+    n_area = jnp.clip(jnp.floor(free_area / hc.area_per_human_m2), hc.min_humans, hc.max_humans)
+    n_h = n_area if hc.fixed_count < 0 else hc.fixed_count
+    valid = jnp.arange(N) < n_h
+
+    def pick(k, mask, path_mask):
+        k1, k2 = jax.random.split(k)
+        use_path = jax.random.bernoulli(k1, hc.on_path_prob) & jnp.any(path_mask)
+        r, c, okc = random_cell(k2, jnp.where(use_path, path_mask, mask))
+        return jnp.array([r, c]), okc
+
+    def one_human(taken, k):
+        ks = jax.random.split(k, K)
+        away = jnp.all(jnp.linalg.norm(cpos[:, :, None, :] - taken[None, None], axis=-1) > 1.2, axis=-1)
+        m0 = comp & robot_far & away
+        c0, ok0 = pick(ks[0], m0, m0 & cpath)
+        cells, oks, prev = [c0], [ok0], c0
+        for j in range(1, K):
+            far = jnp.linalg.norm(cpos - cpos[prev[0], prev[1]], axis=-1) > 2.0
+            cj, okj = pick(ks[j], comp & far, comp & far & cpath)
+            cells.append(cj)
+            oks.append(okj)
+            prev = cj
+        cells = jnp.stack(cells)
+        taken = taken.at[jnp.argmax(jnp.all(taken > 1e5, -1))].set(cpos[c0[0], c0[1]])
+        return taken, (cells, jnp.all(jnp.stack(oks)))
+
+    taken0 = jnp.full((N, 2), 1e6, jnp.float32)
+    _, (cells, hok) = jax.lax.scan(one_human, taken0, jax.random.split(k_h, N))  # cells [N, K, 2]
+    srcs = (cyy[None, None] == cells[..., 0, None, None]) & (cxx[None, None] == cells[..., 1, None, None])
+    fields = jax.vmap(jax.vmap(lambda sm: distance_field(cw, sm)))(srcs)  # [N, K, h, w]
+    wp = cpos[cells[..., 0], cells[..., 1]]  # [N, K, 2]
+    ks = jax.random.split(jax.random.fold_in(k_h, 1), 1)[0]
+    speed = jax.random.uniform(ks, (N,), minval=hc.speed_lo, maxval=hc.speed_hi) * rc.forward_m
+    ok = found & jnp.all(hok | ~valid)
+    return Episode(heights=heights, clear_m=clear, goal_field=goal_field, start=start, goal=goal,
+                   geodesic_m=geodesic_m, human_valid=valid, human_speed=speed, human_wp=wp,
+                   human_fields=fields, ok=ok)

@@ -1,0 +1,58 @@
+"""Clearance fields and disk-vs-grid tests on height grids (metres; cell (r, c) at (c res, r res))."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+__all__ = ["clearance", "cell_of", "disk_clear", "random_cell"]
+
+
+def clearance(occ, res: float, cap_cells: int = 24):
+    """Exact Euclidean distance (m) from each cell centre to the nearest occupied cell centre.
+
+    occ: bool[H, W]. Distances are capped at ``cap_cells`` cells (beyond that they read
+    cap). Two exact passes of shifted minima: along rows, then combining rows.
+    """
+    H, W = occ.shape
+    big = float(cap_cells + 1)
+    g = jnp.where(occ, 0.0, big)
+    for k in range(1, cap_cells + 1):
+        left = jnp.pad(occ[:, :-k], ((0, 0), (k, 0)))
+        right = jnp.pad(occ[:, k:], ((0, 0), (0, k)))
+        g = jnp.where(left | right, jnp.minimum(g, float(k)), g)
+    d2 = g * g
+    gp = jnp.pad(g, ((cap_cells, cap_cells), (0, 0)), constant_values=big)
+    for k in range(1, cap_cells + 1):
+        up = gp[cap_cells - k:cap_cells - k + H]
+        dn = gp[cap_cells + k:cap_cells + k + H]
+        d2 = jnp.minimum(d2, jnp.minimum(up, dn) ** 2 + k * k)
+    return jnp.minimum(jnp.sqrt(d2), float(cap_cells)) * res
+
+
+def cell_of(xy, res: float, shape):
+    """Nearest cell (row, col) of world positions xy[..., 2], clipped to the grid."""
+    c = jnp.clip(jnp.round(xy[..., 0] / res).astype(jnp.int32), 0, shape[1] - 1)
+    r = jnp.clip(jnp.round(xy[..., 1] / res).astype(jnp.int32), 0, shape[0] - 1)
+    return r, c
+
+
+def disk_clear(clear_m, res: float, xy, radius: float):
+    """True where a disk of ``radius`` (m) at xy[..., 2] overlaps no occupied cell (conservative).
+
+    The disk centre lies within res/sqrt(2) of its nearest cell centre, and an occupied cell's
+    square within res/sqrt(2) of its centre, so clearance - sqrt(2) res >= radius suffices.
+    Positions off the grid are never clear.
+    """
+    H, W = clear_m.shape
+    r, c = cell_of(xy, res, clear_m.shape)
+    inside = (xy[..., 0] >= 0) & (xy[..., 1] >= 0) & (xy[..., 0] <= (W - 1) * res) & (xy[..., 1] <= (H - 1) * res)
+    return inside & (clear_m[r, c] - 1.4143 * res >= radius)
+
+
+def random_cell(key, mask):
+    """A uniformly random True cell of bool[H, W] mask as (row, col, ok)."""
+    import jax
+
+    u = jax.random.uniform(key, mask.shape)
+    flat = jnp.argmax(jnp.where(mask, u, -1.0).ravel())
+    return flat // mask.shape[1], flat % mask.shape[1], jnp.any(mask)

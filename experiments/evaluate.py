@@ -1,0 +1,150 @@
+"""``snmap evaluate``: run methods on the same episodes, print a paper-style table, write JSON."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+
+import numpy as np
+
+from experiments.progress import Progress
+
+METRICS = ["SR", "SPL", "PSC", "H_Coll", "Final"]
+EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
+
+
+def method_registry():
+    """Name -> factory(env) -> Policy."""
+    from envs.baselines import astar
+
+    return {
+        "astar": lambda env: astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m,
+                                   env.cfg.robot.turn_deg),
+    }
+
+
+def build_env(args):
+    from envs.config import EnvConfig, HumanConfig, scenario_config
+    from envs.env import SocialNavEnv
+    from envs.floorplan import load_map_file
+
+    heights = None
+    if args.map:
+        heights = load_map_file(args.map, args.map_resolution)
+        scene = scenario_config(args.scenario, resolution_m=args.map_resolution,
+                                size_m=max(heights.shape) * args.map_resolution)
+    else:
+        scene = scenario_config(args.scenario)
+    if args.humans is not None and not 0 <= args.humans <= 16:
+        raise ValueError(f"--humans must be in [0, 16]; got {args.humans}")
+    hum = HumanConfig() if args.humans is None else HumanConfig(
+        fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
+    cfg = EnvConfig(scene=scene, humans=hum)
+    env = SocialNavEnv(cfg, heights=heights)
+    if heights is not None:
+        _check_map_has_episodes(env)
+    return env
+
+
+def _check_map_has_episodes(env):
+    import jax
+
+    from envs.episode import sample_episode
+
+    ep = jax.jit(lambda k: sample_episode(k, env.fixed, env.cfg, env.res))(jax.random.PRNGKey(0))
+    if not bool(ep.ok) and float(ep.geodesic_m) <= 0:
+        raise ValueError("--map: no reachable start/goal pair with the robot's footprint clear "
+                         f"at geodesic distance in [{env.cfg.scene.geodesic_min_m}, "
+                         f"{env.cfg.scene.geodesic_max_m}] m")
+
+
+def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None):
+    """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics."""
+    import jax
+
+    from envs.rollout import rollout_batch
+
+    reg = method_registry()
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(np.arange(episodes))
+    results = {}
+    for name in methods:
+        policy = reg[name](env)
+        chunks, recs = [], []
+        with Progress(episodes, f"evaluate {name}") as bar:
+            for lo in range(0, episodes, batch):
+                out = rollout_batch(env, policy, keys[lo:lo + batch], record=save_dir is not None)
+                chunks.append(out)
+                bar.update(len(keys[lo:lo + batch]))
+        per = {k: np.concatenate([c["metrics"][k] for c in chunks]) for k in chunks[0]["metrics"]}
+        ok = np.concatenate([c["ok"] for c in chunks])
+        results[name] = (per, ok)
+        if save_dir is not None:
+            _save(save_dir / f"episodes-{name.replace('/', '_')}.npz", chunks, env)
+    return results
+
+
+def _save(path, chunks, env):
+    cat = lambda k: np.concatenate([c[k] for c in chunks])  # noqa: E731
+    np.savez_compressed(
+        path, occupancy=cat("occupancy"), resolution_m=np.float32(env.res),
+        origin_m=np.zeros(2, np.float32), start=cat("start"), goal=cat("goal"),
+        geodesic_m=cat("geodesic_m"), robot=cat("robot"), humans=cat("humans"),
+        human_valid=cat("human_valid"), steps=cat("steps"), actions=cat("actions"),
+        success=cat("success"), human_collision=cat("collided"))
+
+
+def markdown_table(summary) -> str:
+    head = "| method | " + " | ".join(METRICS) + " |\n|---|" + "---|" * len(METRICS)
+    rows = [f"| {m} | " + " | ".join(f"{100 * s[k]['mean']:.2f}" for k in METRICS) + " |"
+            for m, s in summary.items()]
+    return "\n".join([head] + rows)
+
+
+def run(args) -> int:
+    from envs.metrics import aggregate
+
+    methods = [m for m in args.methods.split(",") if m]
+    reg = method_registry()
+    bad = [m for m in methods if m not in reg]
+    if not methods or bad:
+        raise ValueError(f"--methods must list names from {sorted(reg)}; got {args.methods!r}")
+    if not 1 <= args.episodes <= 1_000_000:
+        raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
+    if not 1 <= args.batch <= 4096:
+        raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+    out = pathlib.Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = build_env(args)
+    res = evaluate(env, methods, args.episodes, args.seed, args.batch,
+                   save_dir=out if args.save_episodes else None)
+    summary = {m: aggregate({k: per[k] for k in METRICS + EXTRA}) for m, (per, _) in res.items()}
+    for m, (_, ok) in res.items():
+        summary[m]["valid_episode_fraction"] = float(ok.mean())
+    doc = {"episodes": args.episodes, "seeds": [args.seed],
+           "scenario": {"name": args.scenario, "map": args.map,
+                        "config": dataclasses.asdict(env.cfg)},
+           "methods": summary}
+    (out / "results.json").write_text(json.dumps(doc, indent=2))
+    table = markdown_table(summary)
+    (out / "results.md").write_text(table + "\n")
+    print(f"\n{args.episodes} episodes, scenario {args.scenario}, seed {args.seed} (x100)\n")
+    print(table)
+    return 0
+
+
+def add_parser(sub):
+    p = sub.add_parser("evaluate", help="evaluate methods on the simulator",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--methods", default="astar", help="comma-separated method names")
+    p.add_argument("--episodes", type=int, default=256)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="runs/evaluate", help="output folder")
+    p.add_argument("--scenario", default="apartments", help="apartments or buildings")
+    p.add_argument("--map", default=None, help="floor plan file: PNG (dark = wall) or .npy bool (True = wall)")
+    p.add_argument("--map-resolution", type=float, default=0.05, help="metres per cell of --map")
+    p.add_argument("--humans", type=int, default=None, help="humans per episode (default: by free area, 2-6)")
+    p.add_argument("--batch", type=int, default=128, help="episodes stepped in lockstep per chunk")
+    p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
+    p.set_defaults(func=run)

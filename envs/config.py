@@ -21,7 +21,7 @@ class CameraConfig:
     height: int = 60
     hfov_deg: float = 79.0
     height_m: float = 0.88  # camera height above the floor
-    tilt_deg: float = 0.0  # downward tilt; only 0 is rendered for now (see envs/raycast.py)
+    tilt_deg: float = 0.0  # downward tilt; nonzero casts one ray per pixel (slower)
     max_depth_m: float = 5.0
     min_depth_m: float = 0.0
     noise_std_m: float = 0.0  # additive Gaussian noise on valid pixels
@@ -31,7 +31,7 @@ class CameraConfig:
         _check("camera.height", self.height, 4, 480)
         _check("camera.hfov_deg", self.hfov_deg, 10.0, 170.0)
         _check("camera.height_m", self.height_m, 0.05, 2.4)
-        _check("camera.tilt_deg", self.tilt_deg, 0.0, 0.0)
+        _check("camera.tilt_deg", self.tilt_deg, -45.0, 60.0)
         _check("camera.max_depth_m", self.max_depth_m, 0.5, 20.0)
         _check("camera.min_depth_m", self.min_depth_m, 0.0, self.max_depth_m)
         _check("camera.noise_std_m", self.noise_std_m, 0.0, 1.0)

@@ -96,7 +96,7 @@ class SocialNavEnv(Env):
         new = self.sim_step(sim, jnp.asarray(action, jnp.int32).reshape(()))
         # finished episodes stay as they are (masking, as brax's EvalWrapper expects)
         new = jax.tree_util.tree_map(lambda a, b: jnp.where(sim.done, a, b), sim, new)
-        reward = -0.01 + jnp.where(new.done & ~sim.done & self.success(new), 1.0, 0.0)
+        reward = (jnp.where(new.done & ~sim.done & self.success(new), 1.0, 0.0) - 0.01).astype(jnp.float32)
         return state.replace(pipeline_state=new, obs=self.observe(new), reward=reward,
                              done=new.done.astype(jnp.float32))
 

@@ -89,7 +89,7 @@ def sample_episode(key, heights, cfg_env, res: float):
     free_area = jnp.sum(walk_h) * res * res
     n_area = jnp.clip(jnp.floor(free_area / hc.area_per_human_m2), hc.min_humans, hc.max_humans)
     n_h = n_area if hc.fixed_count < 0 else hc.fixed_count
-    valid = jnp.arange(N) < n_h
+    valid = jnp.arange(N, dtype=jnp.int32) < jnp.asarray(n_h, jnp.int32)
 
     def pick(k, mask, path_mask):
         k1, k2 = jax.random.split(k)

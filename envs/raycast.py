@@ -1,18 +1,18 @@
 """2.5D depth rendering: exact ray-grid traversal per image column plus analytic human cylinders.
 
 World: a height grid heights[H, W] (metres; 0 = floor, row = y, column = x, cell (r, c)
-centred at (c * res, r * res)), humans as vertical cylinders. Camera: pinhole, zero tilt,
-at ``height_m`` above the floor, looking along the robot's heading.
+centred at (c * res, r * res)), humans as vertical cylinders. Camera: pinhole, tilted down
+by ``tilt_deg``, at ``height_m`` above the floor, looking along the robot's heading.
 
-For column u the rays of all its pixels share one horizontal direction (zero tilt), at
-angle alpha_u = atan((c_x - u) / f) left of the heading. Along it, the cells crossed and the
+Rays are cast in groups that share one horizontal direction: with zero tilt, the pixels of
+one image column (so W groups of H pixels: the fast default); with tilt, every pixel alone. Along it, the cells crossed and the
 distance t_k at which each is entered are exact (all x and y grid-line crossings, sorted).
-The ray of pixel (u, v) has slope s_v = -(v - c_y) / (f * sqrt(1 + x_u^2)) (height gained per
-metre travelled horizontally); it hits cell k's face iff h_cam + s_v t_k <= top_k, i.e.
-s_v <= (top_k - h_cam) / t_k, and the first such k is a ``searchsorted`` in the running
-maximum of that quantity. The floor is hit at t = h_cam / -s_v. The output is z-depth (along
-the optical axis) t cos(alpha_u), as Habitat renders it; pixels with no return within
-``max_depth_m`` are 0.
+A pixel's ray has slope s (height gained per metre travelled horizontally); it hits cell k's
+face iff h_cam + s t_k <= top_k, i.e. s <= (top_k - h_cam) / t_k, and the first such k is a
+``searchsorted`` in the running maximum of that quantity. (A ray that passes over a box's
+edge and comes down on its top inside the cell is taken at the next face: at most one cell
+too far.) The floor is hit at t = h_cam / -s. The output is z-depth (along the optical
+axis), as Habitat renders it; pixels with no return within ``max_depth_m`` are 0.
 """
 
 from __future__ import annotations
@@ -21,20 +21,39 @@ import math
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 __all__ = ["render_depth", "camera_rays"]
 
 
 def camera_rays(cam):
-    """Per-column angles alpha[w] (rad, left positive) and per-pixel slopes s[h, w]."""
+    """Ray groups sharing one horizontal direction.
+
+    Camera frame: x right, y down, z forward; pixel (u, v) has ray q = ((u - c_x)/f,
+    (v - c_y)/f, 1), whose z-depth is 1 per unit of q. Tilted down by tau, q in the robot
+    frame (forward, left, up) is (cos tau + y sin tau, -x, -sin tau - y cos tau). With its
+    horizontal length l, a hit at horizontal distance t has z-depth t / l, and the ray gains
+    height s = up / l per metre.
+
+    Static NumPy constants (float64). Returns (alpha [R] azimuths left of the heading (rad), slope [R, P], inv_len [R, P],
+    layout) where with zero tilt R = width (one group per column, P = height) and otherwise
+    R = height * width (P = 1); ``layout(x[R, P])`` gives the [height, width] image.
+    """
     f = cam.focal_px
     cx, cy = (cam.width - 1) / 2.0, (cam.height - 1) / 2.0
-    u = jnp.arange(cam.width, dtype=jnp.float32)
-    v = jnp.arange(cam.height, dtype=jnp.float32)
-    xu = (u - cx) / f
-    alpha = -jnp.arctan(xu)
-    slope = -((v[:, None] - cy) / f) / jnp.sqrt(1.0 + xu[None, :] ** 2)
-    return alpha, slope
+    xu = (np.arange(cam.width, dtype=np.float64) - cx) / f
+    yv = (np.arange(cam.height, dtype=np.float64) - cy) / f
+    tau = math.radians(cam.tilt_deg)
+    x, y = np.meshgrid(xu, yv)  # [h, w]
+    fwd = math.cos(tau) + y * math.sin(tau)
+    up = -math.sin(tau) - y * math.cos(tau)
+    length = np.sqrt(fwd ** 2 + x ** 2)
+    alpha = np.arctan2(-x, fwd)
+    slope = up / length
+    if cam.tilt_deg == 0.0:  # all pixels of a column share its azimuth
+        return alpha[0], slope.T, (1.0 / length).T, lambda a: a.T
+    return alpha.ravel(), slope.reshape(-1, 1), (1.0 / length).reshape(-1, 1), \
+        lambda a: a.reshape(cam.height, cam.width)
 
 
 def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
@@ -92,27 +111,27 @@ def render_depth(cam, heights, res, pose, human_xy, human_valid, human_radius, h
     human_xy: [N, 2]; human_valid: bool[N]. With ``cam.noise_std_m`` > 0 and a key,
     Gaussian noise is added to valid pixels.
     """
-    alpha, slope = camera_rays(cam)
+    alpha, slope, inv_len, layout = camera_rays(cam)  # [R], [R, P], [R, P]
     theta = pose[2] + alpha
-    dirs = jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=-1)  # [w, 2]
-    cos_a = jnp.cos(alpha)
-    reach = cam.max_depth_m / math.cos(math.radians(cam.hfov_deg) / 2)
+    dirs = jnp.stack([jnp.cos(theta), jnp.sin(theta)], axis=-1)  # [R, 2]
+    reach = cam.max_depth_m / float(np.min(inv_len))
+    alpha, slope, inv_len = (jnp.asarray(x, jnp.float32) for x in (alpha, slope, inv_len))  # longest horizontal run within range
     n_cross = int(math.ceil(math.sqrt(2.0) * reach / res)) + 2
-    t, top = _column_cells(heights, res, (pose[0], pose[1]), dirs, n_cross)
+    t, top = _column_cells(heights, res, (pose[0], pose[1]), dirs, n_cross)  # [R, K]
     h = cam.height_m
-    val = jnp.where(jnp.isfinite(t), (top - h) / jnp.maximum(t, 1e-6), -jnp.inf)  # [w, K]
+    val = jnp.where(jnp.isfinite(t), (top - h) / jnp.maximum(t, 1e-6), -jnp.inf)
     run = jax.lax.cummax(val, axis=1)
-    # first k with run[k] >= slope[v, u]
-    idx = jax.vmap(lambda r, s: jnp.searchsorted(r, s, side="left"), in_axes=(0, 1), out_axes=1)(run, slope)
+    # first crossing k whose face the ray passes below: run[k] >= slope
+    idx = jax.vmap(lambda r, s: jnp.searchsorted(r, s, side="left"))(run, slope)  # [R, P]
     t_pad = jnp.concatenate([t, jnp.full((t.shape[0], 1), jnp.inf)], axis=1)
-    t_wall = t_pad[jnp.arange(t.shape[0])[None, :], idx]  # [h, w]
+    t_wall = jnp.take_along_axis(t_pad, idx, axis=1)
     t_floor = jnp.where(slope < 0, h / jnp.maximum(-slope, 1e-9), jnp.inf)
-    th = _human_hits((pose[0], pose[1]), dirs, human_xy, human_valid, human_radius)  # [w, N]
-    hum_top = (human_height - h) / jnp.maximum(th, 1e-6)  # [w, N]
-    hum_ok = slope[:, :, None] <= hum_top[None, :, :]
-    t_h = jnp.min(jnp.where(hum_ok, th[None, :, :], jnp.inf), axis=-1)
+    th = _human_hits((pose[0], pose[1]), dirs, human_xy, human_valid, human_radius)  # [R, N]
+    hum_top = (human_height - h) / jnp.maximum(th, 1e-6)
+    hum_ok = slope[:, :, None] <= hum_top[:, None, :]  # [R, P, N]
+    t_h = jnp.min(jnp.where(hum_ok, th[:, None, :], jnp.inf), axis=-1)
     t_hit = jnp.minimum(jnp.minimum(t_wall, t_floor), t_h)
-    z = t_hit * cos_a[None, :]
+    z = layout(t_hit * inv_len)
     ok = (z <= cam.max_depth_m) & (z >= cam.min_depth_m) & jnp.isfinite(z)
     if cam.noise_std_m > 0 and key is not None:
         z = z + cam.noise_std_m * jax.random.normal(key, z.shape)

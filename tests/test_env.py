@@ -1,0 +1,225 @@
+"""The simulator: determinism, geometry invariants over long rollouts, metrics, interfaces."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from envs.baselines import astar
+from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
+from envs.env import FORWARD, STOP, SocialNavEnv
+from envs.floorplan import load_map_file
+from envs.metrics import aggregate, episode_metrics
+from envs.rollout import rollout_batch
+
+SMALL = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=4),
+                  camera=CameraConfig(width=16, height=12),
+                  humans=HumanConfig(max_humans=3, min_humans=2, area_per_human_m2=8.0),
+                  max_steps=120)
+
+
+@pytest.fixture(scope="module")
+def env():
+    return SocialNavEnv(SMALL)
+
+
+@pytest.fixture(scope="module")
+def random_rollouts(env):
+    """8 episodes x 120 steps of mostly-forward random actions: poses, humans, episodes."""
+
+    def one(key):
+        k0, k1 = jax.random.split(key)
+        st = env.reset(k0)
+
+        def body(st, k):
+            a = jax.random.choice(k, 4, p=jnp.array([0.0, 0.7, 0.15, 0.15]))
+            st = env.step(st, a)
+            s = st.pipeline_state
+            return st, (s.pose, s.humans.xy, s.done)
+
+        st, tr = jax.lax.scan(body, st, jax.random.split(k1, env.cfg.max_steps))
+        return st.pipeline_state.ep, tr
+
+    eps, (poses, hxy, done) = jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(0), 8))
+    return jax.tree_util.tree_map(np.asarray, eps), np.asarray(poses), np.asarray(hxy), np.asarray(done)
+
+
+def exact_clearance(occ, res, xy):
+    """Distance from each point xy[..., 2] to the nearest occupied cell square (m)."""
+    ys, xs = np.nonzero(occ)
+    cx, cy = xs * res, ys * res
+    p = xy.reshape(-1, 2)
+    dx = np.maximum(np.abs(p[:, None, 0] - cx[None]) - res / 2, 0)
+    dy = np.maximum(np.abs(p[:, None, 1] - cy[None]) - res / 2, 0)
+    return np.sqrt(dx * dx + dy * dy).min(axis=1).reshape(xy.shape[:-1])
+
+
+def test_same_key_same_episode_and_different_key_different_layout(env):
+    r = jax.jit(env.reset)
+    a, b = r(jax.random.PRNGKey(3)), r(jax.random.PRNGKey(3))
+    for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+    c = r(jax.random.PRNGKey(4))
+    assert not np.array_equal(np.asarray(a.pipeline_state.ep.heights), np.asarray(c.pipeline_state.ep.heights))
+
+
+def test_episodes_are_valid(random_rollouts, env):
+    eps, poses, _, _ = random_rollouts
+    res = env.res
+    for i in range(len(eps.ok)):
+        assert eps.ok[i]
+        occ = eps.heights[i] > 0
+        start = eps.start[i]
+        assert exact_clearance(occ, res, start[None, :2])[0] >= env.cfg.robot.radius_m
+        assert exact_clearance(occ, res, eps.goal[i][None])[0] >= env.cfg.robot.radius_m
+        assert SMALL.scene.geodesic_min_m <= eps.geodesic_m[i] <= SMALL.scene.geodesic_max_m
+        # geodesic is at least the straight line
+        assert eps.geodesic_m[i] >= np.linalg.norm(start[:2] - eps.goal[i]) - 1e-4
+        assert 2 <= eps.human_valid[i].sum() <= 3
+
+
+def test_no_body_overlaps_a_wall_over_long_rollouts(random_rollouts, env):
+    eps, poses, hxy, _ = random_rollouts
+    for i in range(len(eps.ok)):
+        occ = eps.heights[i] > 0
+        rob = exact_clearance(occ, env.res, poses[i, :, :2])
+        assert rob.min() >= env.cfg.robot.radius_m - 1e-5
+        hv = eps.human_valid[i]
+        hum = exact_clearance(occ, env.res, hxy[i][:, hv])
+        assert hum.min() >= env.cfg.humans.radius_m - 1e-5
+    # and the humans do walk
+    assert np.abs(np.diff(hxy, axis=1)).max() > 0.1
+
+
+def test_humans_keep_apart(random_rollouts, env):
+    eps, _, hxy, _ = random_rollouts
+    closest = np.inf
+    for i in range(len(eps.ok)):
+        h = hxy[i][:, eps.human_valid[i]]
+        d = np.linalg.norm(h[:, :, None] - h[:, None, :], axis=-1)
+        n = h.shape[1]
+        d[:, np.arange(n), np.arange(n)] = np.inf
+        closest = min(closest, d.min())
+    # bodies (0.3 m radius) never overlap: two humans stepping at once can close by at most
+    # one step each beyond the 0.65 m rule, but the rule is checked against the others' new
+    # positions only at the next step
+    assert closest >= 2 * env.cfg.humans.radius_m - 0.2, closest
+
+
+def test_step_compiles_once(env):
+    traces = []
+
+    def step(s, a):
+        traces.append(1)
+        return env.step(s, a)
+
+    step = jax.jit(step)
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    for a in [1, 2, 3, 1, 0]:
+        s = step(s, jnp.int32(a))
+    assert len(traces) == 1
+    assert all(np.isfinite(np.asarray(x)).all() for x in jax.tree_util.tree_leaves(s.obs)
+               if np.asarray(x).dtype.kind == "f")
+
+
+def test_collision_ends_episode(env):
+    s = jax.jit(env.reset)(jax.random.PRNGKey(1))
+    sim = s.pipeline_state
+    hs = sim.humans.replace(xy=sim.humans.xy.at[0].set(sim.pose[:2] + jnp.array([0.3, 0.0])),
+                            stand=jnp.full_like(sim.humans.stand, 50))
+    s = s.replace(pipeline_state=sim.replace(humans=hs))
+    s2 = jax.jit(env.step)(s, jnp.int32(2))
+    assert bool(s2.pipeline_state.collided) and bool(s2.pipeline_state.done)
+    assert not bool(env.success(s2.pipeline_state))
+    # once done, nothing moves
+    s3 = jax.jit(env.step)(s2, jnp.int32(FORWARD))
+    np.testing.assert_array_equal(np.asarray(s3.pipeline_state.pose), np.asarray(s2.pipeline_state.pose))
+
+
+def test_stop_at_goal_is_success(env):
+    s = jax.jit(env.reset)(jax.random.PRNGKey(2))
+    sim = s.pipeline_state
+    far = sim.humans.replace(stand=jnp.full_like(sim.humans.stand, 50))
+    sim = sim.replace(pose=sim.pose.at[:2].set(sim.ep.goal + jnp.array([0.1, 0.0])), humans=far)
+    s2 = jax.jit(env.step)(s.replace(pipeline_state=sim), jnp.int32(STOP))
+    ok = np.linalg.norm(np.asarray(s2.pipeline_state.humans.xy - s2.pipeline_state.pose[:2]), axis=-1).min() > 0.55
+    assert bool(s2.pipeline_state.done)
+    assert bool(env.success(s2.pipeline_state)) == ok
+
+
+def test_metrics_hand_made():
+    m = episode_metrics(success=np.array([1, 1, 0, 0]), collided=np.array([0, 0, 1, 0]),
+                        geodesic_m=np.array([4.0, 4.0, 3.0, 2.0]), path_m=np.array([4.0, 8.0, 1.0, 9.0]),
+                        steps=np.array([20, 40, 5, 500]), psc_steps=np.array([10, 40, 0, 250]),
+                        has_humans=np.array([True, True, True, False]),
+                        min_human_m=np.array([0.8, 2.0, 0.4, np.inf]), bumps=np.zeros(4))
+    np.testing.assert_allclose(m["SPL"], [1.0, 0.5, 0.0, 0.0])
+    np.testing.assert_allclose(m["PSC"], [0.5, 1.0, 0.0, 1.0])
+    np.testing.assert_allclose(m["Final"], [0.4 + 0.2 + 0.1 + 0.2, 0.4 + 0.1 + 0.2 + 0.2, 0.0, 0.2 + 0.2])
+    agg = aggregate({"SR": m["SR"]})
+    assert agg["SR"]["mean"] == pytest.approx(0.5)
+    lo, hi = agg["SR"]["ci95"]
+    assert lo < 0.5 < hi
+
+
+def test_astar_rollouts_invariants_and_no_human_success(env):
+    keys = jax.random.split(jax.random.PRNGKey(11), 8)
+    out = rollout_batch(env, astar(env.res), keys)
+    m = out["metrics"]
+    assert np.all(m["SPL"] <= m["SR"] + 1e-6)
+    assert np.all((m["PSC"] >= 0) & (m["PSC"] <= 1))
+    assert np.all(m["SR"] * m["H_Coll"] == 0)  # a collision is never a success
+    quiet = SocialNavEnv(EnvConfig(scene=SMALL.scene, camera=SMALL.camera, max_steps=SMALL.max_steps,
+                                   humans=HumanConfig(fixed_count=0, min_humans=0, max_humans=1)))
+    out = rollout_batch(quiet, astar(quiet.res), keys)
+    assert out["metrics"]["SR"].mean() >= 0.85
+    assert np.all(out["metrics"]["PSC"] == 1.0) and not out["collided"].any()
+
+
+def test_brax_wrappers_work(env):
+    from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
+
+    w = EvalWrapper(VmapWrapper(EpisodeWrapper(env, episode_length=10, action_repeat=1)))
+    s = jax.jit(w.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
+    s = jax.jit(w.step)(s, jnp.array([1, 2], jnp.int32))
+    assert s.obs["depth"].shape == (2, 12, 16)
+    assert s.info["eval_metrics"].active_episodes.shape == (2,)
+
+
+def test_map_files(tmp_path):
+    from PIL import Image
+
+    occ = np.zeros((40, 60), bool)
+    occ[:, 30] = True
+    occ[18:24, 30] = False
+    Image.fromarray(np.where(occ, 0, 255).astype(np.uint8)).save(tmp_path / "m.png")
+    np.save(tmp_path / "m.npy", occ)
+    a = load_map_file(tmp_path / "m.png", 0.05)
+    b = load_map_file(tmp_path / "m.npy", 0.05)
+    np.testing.assert_array_equal(a, b)
+    assert a.shape == (40, 60) and a[0].min() == 2.5 and a[20, 10] == 0
+    with pytest.raises(ValueError, match="no such file"):
+        load_map_file(tmp_path / "none.png", 0.05)
+    with pytest.raises(ValueError, match="map-resolution"):
+        load_map_file(tmp_path / "m.png", 1.0)
+    np.save(tmp_path / "full.npy", np.ones((40, 40), bool))
+    with pytest.raises(ValueError, match="no free space"):
+        load_map_file(tmp_path / "full.npy", 0.05)
+    (tmp_path / "bad.png").write_bytes(b"not a png")
+    with pytest.raises(ValueError, match="cannot read"):
+        load_map_file(tmp_path / "bad.png", 0.05)
+    np.save(tmp_path / "f.npy", np.zeros((40, 40), np.float32))
+    with pytest.raises(ValueError, match="bool"):
+        load_map_file(tmp_path / "f.npy", 0.05)
+
+
+def test_config_errors_name_the_field():
+    with pytest.raises(ValueError, match=r"camera.hfov_deg must be in \[10.0, 170.0\]"):
+        CameraConfig(hfov_deg=200.0)
+    with pytest.raises(ValueError, match="humans.speed_hi"):
+        HumanConfig(speed_lo=1.0, speed_hi=0.5)
+    with pytest.raises(ValueError, match="scenario must be one of"):
+        SceneConfig(scenario="castle")

@@ -1,0 +1,135 @@
+"""The depth ray caster against closed-form geometry and a plain NumPy per-pixel marcher."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from envs.config import CameraConfig
+from envs.raycast import render_depth
+
+RES = 0.05
+
+
+def np_caster(cam, heights, res, pose, hxy, hvalid, hr, hh, step=0.002):
+    """Independent reference: march every pixel's 3-D ray in small steps."""
+    f = cam.focal_px
+    cx, cy = (cam.width - 1) / 2, (cam.height - 1) / 2
+    tau = math.radians(cam.tilt_deg)
+    out = np.zeros((cam.height, cam.width))
+    H, W = heights.shape
+    for v in range(cam.height):
+        for u in range(cam.width):
+            x, y = (u - cx) / f, (v - cy) / f
+            fw, left, up = math.cos(tau) + y * math.sin(tau), -x, -math.sin(tau) - y * math.cos(tau)
+            c, s = math.cos(pose[2]), math.sin(pose[2])
+            dx, dy = fw * c - left * s, fw * s + left * c  # world direction per unit z-depth
+            lam = 0.0
+            while lam < cam.max_depth_m + 0.01:
+                lam += step
+                px, py, pz = pose[0] + lam * dx, pose[1] + lam * dy, cam.height_m + lam * up
+                if pz <= 0:
+                    break
+                ci, ri = int(round(px / res)), int(round(py / res))
+                top = heights[ri, ci] if (0 <= ri < H and 0 <= ci < W) else 1e3
+                if pz <= top:
+                    break
+                if any(hvalid[k] and pz <= hh and math.hypot(px - hxy[k][0], py - hxy[k][1]) <= hr
+                       for k in range(len(hvalid))):
+                    break
+            else:
+                lam = 0.0
+            out[v, u] = lam if lam <= cam.max_depth_m else 0.0
+    return out
+
+
+def render(cam, heights, pose, hxy=None, hvalid=None):
+    hxy = np.zeros((1, 2), np.float32) if hxy is None else hxy
+    hvalid = np.zeros(1, bool) if hvalid is None else hvalid
+    return np.asarray(render_depth(cam, jnp.asarray(heights), RES, jnp.asarray(pose, jnp.float32),
+                                   jnp.asarray(hxy, jnp.float32), jnp.asarray(hvalid), 0.3, 1.7))
+
+
+@pytest.mark.parametrize("heading", [0.0, math.pi / 2, math.pi, -math.pi / 2])
+def test_wall_ahead_gives_its_distance(heading):
+    cam = CameraConfig(width=32, height=24)
+    n = 160
+    hm = np.zeros((n, n), np.float32)
+    c = np.array([80, 80])
+    d_cells = 30  # wall face 29.5 cells ahead of the robot's cell centre
+    dirv = np.round([math.cos(heading), math.sin(heading)]).astype(int)
+    ys, xs = np.mgrid[:n, :n]
+    along = (xs - c[0]) * dirv[0] + (ys - c[1]) * dirv[1]
+    hm[along >= d_cells] = 2.5
+    d = render(cam, hm, [c[0] * RES, c[1] * RES, heading])
+    want = (d_cells - 0.5) * RES
+    mid = cam.width // 2
+    # rows that see the wall (above the floor's horizon crossing) at the centre columns
+    f = cam.focal_px
+    for v in range(cam.height):
+        yc = (v - (cam.height - 1) / 2) / f
+        floor_z = cam.height_m / yc if yc > 0 else np.inf
+        if floor_z > want + 0.05:
+            assert d[v, mid] == pytest.approx(want, abs=1e-4)
+    # every column sees a plane at z-depth `want` (z-depth, not ray length)
+    v0 = 2
+    assert np.allclose(d[v0], want, atol=1e-4)
+
+
+@pytest.mark.parametrize("tilt", [0.0, 15.0])
+def test_floor_pixels_closed_form(tilt):
+    cam = CameraConfig(width=32, height=24, tilt_deg=tilt)
+    hm = np.zeros((320, 320), np.float32)  # edges (walls) over 6.5 m from the camera: out of range
+    d = render(cam, hm, [8.0, 8.0, 0.3])
+    f = cam.focal_px
+    cy = (cam.height - 1) / 2
+    tau = math.radians(tilt)
+    for v in range(cam.height):
+        yc = (v - cy) / f
+        denom = math.sin(tau) + yc * math.cos(tau)
+        want = cam.height_m / denom if denom > 0 else 0.0  # h f / (v - c_y) at zero tilt
+        if want > cam.max_depth_m:
+            want = 0.0
+        np.testing.assert_allclose(d[v], want, atol=1e-4, rtol=1e-5)
+
+
+def test_matches_numpy_marcher_on_random_scenes():
+    rng = np.random.default_rng(0)
+    errs = []
+    for trial in range(3):
+        cam = CameraConfig(width=12, height=9, tilt_deg=[0.0, 0.0, 10.0][trial])
+        n = 100
+        hm = np.zeros((n, n), np.float32)
+        hm[:2] = hm[-2:] = hm[:, :2] = hm[:, -2:] = 2.5
+        for _ in range(6):
+            y, x = rng.integers(5, n - 15, 2)
+            hy, hx = rng.integers(2, 12, 2)
+            hm[y:y + hy, x:x + hx] = rng.choice([0.5, 0.8, 2.5])
+        hm[45:56, 45:56] = 0
+        pose = np.array([2.5, 2.5, rng.uniform(-np.pi, np.pi)], np.float32)
+        hxy = np.array([[2.5 + 1.5 * math.cos(pose[2]), 2.5 + 1.5 * math.sin(pose[2])], [0.5, 0.5]], np.float32)
+        hvalid = np.array([True, False])
+        got = render(cam, hm, pose, hxy, hvalid)
+        ref = np_caster(cam, hm, RES, pose, hxy, hvalid, 0.3, 1.7)
+        errs.append(np.abs(got - ref).ravel())
+    errs = np.concatenate(errs)
+    # the reference's step is 2 mm; box tops are taken at the next face (<= one cell)
+    assert np.median(errs) < 0.005
+    assert np.mean(errs < 0.06) >= 0.95
+
+
+def test_human_occludes():
+    cam = CameraConfig(width=16, height=12)
+    hm = np.zeros((200, 200), np.float32)
+    hm[:, 150:] = 2.5
+    pose = [5.0, 5.0, 0.0]
+    d_no = render(cam, hm, pose)
+    d_h = render(cam, hm, pose, np.array([[6.0, 5.0]], np.float32), np.array([True]))
+    mid = cam.width // 2
+    assert d_no[3, mid] == pytest.approx(2.475, abs=1e-3)
+    assert d_h[3, mid] == pytest.approx(0.7, abs=0.02)  # the cylinder's front at 1.0 - 0.3 m
+    d_inv = render(cam, hm, pose, np.array([[6.0, 5.0]], np.float32), np.array([False]))
+    np.testing.assert_array_equal(d_inv, d_no)

@@ -1,7 +1,9 @@
-"""Baseline policies. A policy is ``(init(obs, sim) -> pstate, act(pstate, obs, sim) -> (pstate, action))``.
+"""Policies for the simulator, and the baselines.
 
-``sim`` is the simulator state: baselines that the benchmark gives the true map (A*) read it
-there; SocialNav-Map reads only ``obs``.
+A ``Policy`` is ``init(params, obs, sim) -> pstate`` and ``act(params, pstate, obs, sim) ->
+(pstate, action)`` with ``params`` a pytree passed to the rollout as a traced argument (so
+new hyperparameters do not recompile). ``sim`` is the simulator state: baselines that the
+benchmark gives the true map (A*) read it there; SocialNav-Map reads only ``obs``.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ __all__ = ["Policy", "astar"]
 class Policy(NamedTuple):
     init: Callable
     act: Callable
+    params: object = None
 
 
 def _cell(pose, res, shape):
@@ -55,7 +58,7 @@ def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_d
     n = max(1, int(round(lookahead_m / res)))
     tol = math.radians(turn_deg)
 
-    def init(obs, sim):
+    def init(params, obs, sim):
         ep = sim.ep
         walk = ep.clear_m - 1.4143 * res >= robot_radius + extra_m
         goal_cell = ep.goal_field <= 0.0
@@ -64,7 +67,7 @@ def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_d
         # that descent leads back onto the stricter map
         return jnp.where(f < 5e5, f, ep.goal_field + 1e4)
 
-    def act(field, obs, sim):
+    def act(params, field, obs, sim):
         h, w = field.shape
         pose, goal = obs["pose"], obs["goal"]
         r, c = _cell(pose, res, field.shape)
@@ -81,3 +84,35 @@ def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_d
         return field, a.astype(jnp.int32)
 
     return Policy(init, act)
+
+
+def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):
+    """SocialNav-Map (``sncore.policy``) as a simulator policy; params = its SNMConfig."""
+    from sncore import policy as snm
+
+    cfg = snm.make_config(static, hyper, variant)
+
+    def init(params, obs, sim):
+        return snm.init(params, obs)
+
+    def act(params, pstate, obs, sim):
+        pstate, action, _ = snm.act(params, pstate, obs)
+        return pstate, action
+
+    return Policy(_static_fn(init), _static_fn(act), cfg)
+
+
+class _static_fn:
+    """Hashable wrapper so equal policies share a compiled rollout (keyed by code and config)."""
+
+    def __init__(self, fn):
+        self.fn = fn
+
+    def __call__(self, *a):
+        return self.fn(*a)
+
+    def __hash__(self):
+        return hash(self.fn.__code__)
+
+    def __eq__(self, other):
+        return isinstance(other, _static_fn) and self.fn.__code__ == other.fn.__code__

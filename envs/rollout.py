@@ -14,7 +14,7 @@ from envs.metrics import episode_metrics
 __all__ = ["rollout", "rollout_batch"]
 
 
-def rollout(env, policy, key, record: bool = False):
+def rollout(env, policy, key, record: bool = False, params=None):
     """One episode for ``env.cfg.max_steps`` steps (finished steps masked).
 
     Returns a dict of per-episode results (success, collided, geodesic_m, path_m, steps,
@@ -23,12 +23,12 @@ def rollout(env, policy, key, record: bool = False):
     """
     state = env.reset(key)
     sim0 = state.pipeline_state
-    p0 = policy.init(state.obs, sim0)
+    p0 = policy.init(params, state.obs, sim0)
 
     def body(carry, _):
         st, ps = carry
         sim = st.pipeline_state
-        ps, a = policy.act(ps, st.obs, sim)
+        ps, a = policy.act(params, ps, st.obs, sim)
         a = jnp.where(sim.done, 0, a)
         st2 = env.step(st, a)
         out = None
@@ -57,22 +57,28 @@ def rollout(env, policy, key, record: bool = False):
 
 
 @functools.lru_cache(maxsize=16)
-def _compiled(env, policy, record: bool, n_dev: int):
-    fn = jax.vmap(lambda k: rollout(env, policy, k, record))
+def _compiled(env, init, act, record: bool, n_dev: int):
+    from envs.baselines import Policy
+
+    pol = Policy(init, act)
+    fn = jax.vmap(lambda k, p: rollout(env, pol, k, record, p), in_axes=(0, None))
     if n_dev == 1:
         return jax.jit(fn)
     mesh = Mesh(np.array(jax.devices()[:n_dev]), ("b",))
-    return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=PartitionSpec("b"),
+    return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=(PartitionSpec("b"), PartitionSpec()),
                                  out_specs=PartitionSpec("b"), check_vma=False))
 
 
 def rollout_batch(env, policy, keys, record: bool = False):
-    """Run len(keys) episodes in lockstep, sharded over the host devices; numpy results."""
+    """Run len(keys) episodes in lockstep, sharded over the host devices; numpy results.
+
+    The compiled rollout is cached per (env, policy code, record); ``policy.params`` is a
+    traced argument, so new hyperparameters reuse it."""
     n_dev = len(jax.devices())
     b = keys.shape[0]
     if b % n_dev:
         n_dev = 1
-    out = _compiled(env, policy, record, n_dev)(keys)
+    out = _compiled(env, policy.init, policy.act, record, n_dev)(keys, policy.params)
     out = jax.tree_util.tree_map(np.asarray, out)
     out["metrics"] = {k: np.asarray(v) for k, v in episode_metrics(
         out["success"], out["collided"], out["geodesic_m"], out["path_m"], out["steps"],

@@ -17,12 +17,23 @@ EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
 
 def method_registry():
     """Name -> factory(env) -> Policy."""
-    from envs.baselines import astar
+    from envs.baselines import astar, socialnav_map
+    from sncore.policy import VARIANTS
 
-    return {
-        "astar": lambda env: astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m,
-                                   env.cfg.robot.turn_deg),
+    reg = {
+        "astar": lambda env, hyper=None: astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m,
+                                               env.cfg.robot.turn_deg),
     }
+    for name in VARIANTS:
+        reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(_policy_static(env), hyper, v))(name)
+    return reg
+
+
+def _policy_static(env):
+    from sncore.config import PolicyConfig
+
+    return PolicyConfig.for_camera(env.cfg.camera, resolution_m=env.res,
+                                   max_humans=env.cfg.humans.max_humans)
 
 
 def build_env(args):
@@ -60,7 +71,7 @@ def _check_map_has_episodes(env):
                          f"{env.cfg.scene.geodesic_max_m}] m")
 
 
-def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None):
+def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None):
     """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics."""
     import jax
 
@@ -70,7 +81,7 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None):
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(np.arange(episodes))
     results = {}
     for name in methods:
-        policy = reg[name](env)
+        policy = reg[name](env, hyper)
         chunks, recs = [], []
         with Progress(episodes, f"evaluate {name}") as bar:
             for lo in range(0, episodes, batch):
@@ -117,14 +128,19 @@ def run(args) -> int:
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = build_env(args)
+    from sncore.config import parse_set
+
+    hyper = parse_set(args.set)
     res = evaluate(env, methods, args.episodes, args.seed, args.batch,
-                   save_dir=out if args.save_episodes else None)
+                   save_dir=out if args.save_episodes else None, hyper=hyper)
     summary = {m: aggregate({k: per[k] for k in METRICS + EXTRA}) for m, (per, _) in res.items()}
     for m, (_, ok) in res.items():
         summary[m]["valid_episode_fraction"] = float(ok.mean())
     doc = {"episodes": args.episodes, "seeds": [args.seed],
            "scenario": {"name": args.scenario, "map": args.map,
                         "config": dataclasses.asdict(env.cfg)},
+           "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
+                               for k, v in dataclasses.asdict(hyper).items()},
            "methods": summary}
     (out / "results.json").write_text(json.dumps(doc, indent=2))
     table = markdown_table(summary)
@@ -147,4 +163,6 @@ def add_parser(sub):
     p.add_argument("--humans", type=int, default=None, help="humans per episode (default: by free area, 2-6)")
     p.add_argument("--batch", type=int, default=128, help="episodes stepped in lockstep per chunk")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
+    p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
+                   help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")
     p.set_defaults(func=run)

@@ -159,9 +159,9 @@ def _solve(free, source, init, changed, max_rounds: int, tol: float):
     return u, (pairs + 1) // 2
 
 
-def _single(free, source, max_rounds, tol):
+def _single(free, source, max_rounds, tol, enabled=True):
     init = jnp.full(free.shape, UNREACHABLE, jnp.float32)
-    return _solve(free, source, init, jnp.bool_(True), max_rounds, tol)
+    return _solve(free, source, init, jnp.asarray(enabled, bool), max_rounds, tol)
 
 
 @functools.lru_cache(maxsize=32)
@@ -169,12 +169,12 @@ def _sequential_single(max_rounds: int, tol: float):
     # Under vmap, solve grid by grid (lax.map): one grid's working set stays in
     # cache and each grid stops at its own round count (about 6x faster on CPU).
     return jax.custom_batching.sequential_vmap(
-        lambda f, s: _single(f, s, max_rounds, tol)
+        lambda f, s, e: _single(f, s, max_rounds, tol, e)
     )
 
 
 def distance_field(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
-                   tol: float = DEFAULT_TOL, return_rounds: bool = False):
+                   tol: float = DEFAULT_TOL, return_rounds: bool = False, enabled=True):
     """Geodesic distance (cells) from ``source`` through ``free`` cells.
 
     Args:
@@ -184,6 +184,9 @@ def distance_field(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
         mazes about one per turn of the longest path.
       tol: stop when the largest change in a round is below this (cells).
       return_rounds: also return the number of rounds used (int32).
+      enabled: traced bool; False skips the sweeps (all cells but the sources read
+        UNREACHABLE) at almost no cost, also per grid under vmap: a solve that only
+        some episodes of a batch need costs only those episodes.
 
     Returns:
       float32[H, W] distances in cells; blocked or unreachable cells hold
@@ -193,7 +196,8 @@ def distance_field(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
     free = jnp.asarray(free, bool)
     source = jnp.asarray(source, bool)
     _check_shapes(free, source)
-    u, rounds = _sequential_single(int(max_rounds), float(tol))(free, source)
+    enabled = jnp.broadcast_to(jnp.asarray(enabled, bool), free.shape[:-2])
+    u, rounds = _sequential_single(int(max_rounds), float(tol))(free, source, enabled)
     return (u, rounds) if return_rounds else u
 
 
@@ -273,7 +277,7 @@ def distance_field_batch(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
 @functools.lru_cache(maxsize=32)
 def _batch_fn(max_rounds: int, tol: float, devices: tuple):
     single = _sequential_single(max_rounds, tol)
-    per_device = jax.vmap(lambda f, s: single(f, s)[0])
+    per_device = jax.vmap(lambda f, s: single(f, s, jnp.bool_(True))[0])
     n = len(devices)
     if n == 1:
         return jax.jit(per_device)

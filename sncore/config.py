@@ -1,0 +1,137 @@
+"""SocialNav-Map configuration: static shapes (``PolicyConfig``) and traced hyperparameters (``Hyper``).
+
+Static fields fix array shapes and compile once; ``Hyper`` is a pytree of scalars passed as
+traced values, so a sweep over r_human, alpha, ... or the ablation switches never recompiles.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import flax.struct
+import jax.numpy as jnp
+
+
+def _check(name, value, lo, hi):
+    if not (lo <= value <= hi) or (isinstance(value, float) and math.isnan(value)):
+        raise ValueError(f"{name} must be in [{lo}, {hi}]; got {value!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicyConfig:
+    """Static configuration (shapes, camera). Metres, cells and degrees as named."""
+
+    map_cells: int = 512  # global map edge (cells); 25.6 m at 5 cm so any 12.8 m scene fits around the start
+    resolution_m: float = 0.05
+    window_cells: int = 128  # local planning window edge (6.4 m): smaller than the scene
+    history: int = 10  # positions kept per human for the history predictor
+    horizon: int = 10  # predicted steps
+    max_humans: int = 6
+    max_disk_cells: int = 10  # largest human-disk radius a sweep may ask for (0.5 m)
+    max_dilation_cells: int = 6
+    # camera (must match the simulator's)
+    cam_width: int = 80
+    cam_height: int = 60
+    cam_hfov_deg: float = 79.0
+    cam_height_m: float = 0.88
+    cam_tilt_deg: float = 0.0
+    depth_min_m: float = 0.5  # usable depth range of the released code
+    depth_max_m: float = 5.0
+    z_min_m: float = 0.25  # obstacle height band [z_min, camera height + 0.5]
+    z_max_extra_m: float = 0.5
+    ring_inner_cells: float = 4.0  # short-term goal ring
+    ring_outer_cells: float = 5.0
+    stop_m: float = 0.18  # stop when this close to the goal (success needs 0.2 m)
+    lost_steps: int = 24  # steps without a path (turning to look) before giving up with stop
+
+    def __post_init__(self):
+        _check("map_cells", self.map_cells, 32, 2048)
+        _check("resolution_m", self.resolution_m, 0.01, 0.5)
+        _check("window_cells", self.window_cells, 16, self.map_cells)
+        _check("history", self.history, 2, 100)
+        _check("horizon", self.horizon, 1, 100)
+        _check("max_humans", self.max_humans, 0, 64)
+        _check("max_disk_cells", self.max_disk_cells, 1, 40)
+        _check("max_dilation_cells", self.max_dilation_cells, 0, 20)
+        _check("depth_min_m", self.depth_min_m, 0.0, self.depth_max_m)
+        _check("z_min_m", self.z_min_m, 0.0, 3.0)
+        _check("ring_inner_cells", self.ring_inner_cells, 1.0, self.ring_outer_cells)
+        _check("ring_outer_cells", self.ring_outer_cells, self.ring_inner_cells, self.window_cells / 2 - 1)
+
+    @property
+    def focal_px(self) -> float:
+        return 0.5 * self.cam_width / math.tan(math.radians(self.cam_hfov_deg) / 2)
+
+    @staticmethod
+    def for_camera(cam, **kw) -> "PolicyConfig":
+        """A PolicyConfig whose camera fields copy an ``envs.config.CameraConfig``."""
+        return PolicyConfig(cam_width=cam.width, cam_height=cam.height, cam_hfov_deg=cam.hfov_deg,
+                            cam_height_m=cam.height_m, cam_tilt_deg=cam.tilt_deg,
+                            depth_max_m=min(5.0, cam.max_depth_m), **kw)
+
+
+@flax.struct.dataclass
+class Hyper:
+    """Traced hyperparameters and ablation switches (paper defaults; Table II switches on)."""
+
+    r_human: float = 0.25  # m, disk around current and predicted human positions
+    alpha: float = 0.5  # fusion decay: w_hist_k = w_base * alpha^k (paper's best)
+    w_base: float = 1.0  # not given by the paper; 1.0 lets history lead the first steps
+    t_decay: float = 5.0  # steps a dynamic disk lives
+    d_step: float = 0.05  # m per predicted step along the heading (0.5 m over 10 steps)
+    pred_width: float = 0.25  # m, disk radius around predicted points
+    dilation: float = 3.0  # cells, robot footprint for the planner
+    goal_dilation: float = 2.0  # cells
+    intermediate_goal: bool = True
+    history_prediction: bool = True
+    orientation_prediction: bool = True
+    fusion: bool = True
+    dynamic_obstacles: bool = True
+
+    def validate(self, cfg: PolicyConfig) -> "Hyper":
+        """Range-check concrete values (call outside jit); returns self."""
+        _check("r_human", float(self.r_human), 0.0, cfg.max_disk_cells * cfg.resolution_m)
+        _check("pred_width", float(self.pred_width), 0.0, cfg.max_disk_cells * cfg.resolution_m)
+        _check("alpha", float(self.alpha), 0.0, 1.0)
+        _check("w_base", float(self.w_base), 0.0, 1.0)
+        _check("t_decay", float(self.t_decay), 0.0, 1000.0)
+        _check("d_step", float(self.d_step), 0.0, 1.0)
+        _check("dilation", float(self.dilation), 0.0, cfg.max_dilation_cells)
+        _check("goal_dilation", float(self.goal_dilation), 0.0, cfg.max_dilation_cells)
+        return self
+
+    def as_arrays(self) -> "Hyper":
+        return jax_tree_map(jnp.asarray, self)
+
+
+def jax_tree_map(f, tree):
+    import jax
+
+    return jax.tree_util.tree_map(f, tree)
+
+
+HYPER_FIELDS = {f.name: f.type for f in dataclasses.fields(Hyper)}
+
+
+def parse_set(items, base: Hyper | None = None) -> Hyper:
+    """Apply ``--set name=value`` strings to a Hyper; errors name the field and its kind."""
+    base = Hyper() if base is None else base
+    kw = {}
+    for it in items or []:
+        if "=" not in it:
+            raise ValueError(f"--set expects name=value; got {it!r}")
+        k, v = it.split("=", 1)
+        k = k.strip()
+        if k not in HYPER_FIELDS:
+            raise ValueError(f"--set: unknown hyperparameter {k!r}; allowed: {sorted(HYPER_FIELDS)}")
+        if HYPER_FIELDS[k] in (bool, "bool"):
+            if v.lower() not in ("true", "false", "1", "0"):
+                raise ValueError(f"--set {k} must be true or false; got {v!r}")
+            kw[k] = v.lower() in ("true", "1")
+        else:
+            try:
+                kw[k] = float(v)
+            except ValueError:
+                raise ValueError(f"--set {k} must be a number; got {v!r}") from None
+    return base.replace(**kw)

@@ -1,0 +1,134 @@
+"""Planner and action choice: inflate, dilate the goal, Eikonal field, short-term goal, action.
+
+All in local-window cells, positions as (col, row). The traversable map is
+not dilate(obstacles, disk(dilation)); the robot's own 3 x 3 cells are kept traversable so
+that an obstacle stamped over it does not cut it off; the goal cells (a disk of
+goal_dilation) are the sources, snapped to the nearest traversable cells when they have none.
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from sncore.eikonal import UNREACHABLE, distance_field
+
+__all__ = ["dilate", "disk_mask", "traversable", "short_term_goal", "choose_action", "trace_path"]
+
+STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
+
+
+def dilate(mask, radius, max_r: int):
+    """Binary dilation of bool[H, W] by a disk of (traced) radius <= max_r cells."""
+    out = mask
+    H, W = mask.shape
+    p = jnp.pad(mask, max_r)
+    for dy in range(-max_r, max_r + 1):
+        for dx in range(-max_r, max_r + 1):
+            if (dy, dx) == (0, 0) or dy * dy + dx * dx > max_r * max_r:
+                continue
+            use = dy * dy + dx * dx <= radius * radius
+            shifted = p[max_r + dy:max_r + dy + H, max_r + dx:max_r + dx + W]
+            out = out | (shifted & use)
+    return out
+
+
+def disk_mask(shape, centre, radius):
+    """bool[H, W]: cells within ``radius`` cells of centre (col, row)."""
+    yy, xx = jnp.mgrid[:shape[0], :shape[1]]
+    return (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= radius ** 2
+
+
+def traversable(obstacles, agent, goal, dilation, goal_dilation, max_r: int):
+    """(free, source) bool[H, W] for the Eikonal solve.
+
+    The goal is a disk of ``goal_dilation`` cells. Where that disk lies wholly inside the
+    inflated obstacles (an intermediate goal placed on a wall, say), the released planner
+    finds no path and stops; here the source snaps to the traversable cells nearest the goal
+    (within goal_dilation of the nearest one), so the robot still heads for it.
+    """
+    H, W = obstacles.shape
+    yy, xx = jnp.mgrid[:H, :W]
+    free = ~dilate(obstacles, dilation, max_r)
+    near_agent = (jnp.abs(yy - jnp.round(agent[1])) <= 1) & (jnp.abs(xx - jnp.round(agent[0])) <= 1)
+    free = free | near_agent
+    g = jnp.round(goal)
+    d = jnp.sqrt((xx - g[0]) ** 2 + (yy - g[1]) ** 2)
+    d_min = jnp.min(jnp.where(free, d, jnp.inf))
+    source = free & (d <= jnp.maximum(goal_dilation, d_min + goal_dilation))
+    return free, source
+
+
+@functools.lru_cache(maxsize=8)
+def _ring(inner: float, outer: float):
+    r = int(np.ceil(outer))
+    d = np.arange(-r, r + 1)
+    dy, dx = np.meshgrid(d, d, indexing="ij")
+    dist = np.hypot(dy, dx)
+    keep = (dist >= inner) & (dist <= outer)
+    return dy[keep].astype(np.int32), dx[keep].astype(np.int32), dist[keep].astype(np.float32)
+
+
+def snap_to_reachable(free, agent, goal, goal_dilation, enabled):
+    """Sources for a goal the agent cannot reach: the cells reachable from the agent that are
+    nearest the goal (within goal_dilation of the nearest). Solves only where ``enabled``."""
+    H, W = free.shape
+    yy, xx = jnp.mgrid[:H, :W]
+    a = jnp.round(agent)
+    seed = (yy == a[1]) & (xx == a[0])
+    reach = distance_field(free, seed, enabled=enabled) < 0.5 * UNREACHABLE
+    g = jnp.round(goal)
+    d = jnp.sqrt((xx - g[0]) ** 2 + (yy - g[1]) ** 2)
+    d_min = jnp.min(jnp.where(reach, d, jnp.inf))
+    return reach & (d <= d_min + goal_dilation)
+
+
+def short_term_goal(field, agent, inner: float, outer: float):
+    """Lowest field cell on the ring inner..outer cells around the agent, skipping leaks.
+
+    A ring cell whose value drops by more than 1.5x its distance from the agent is reached
+    through a wall too thin for the grid (a leak) and is discarded. Returns (stg (col, row)
+    float, ok: the agent has a path and some ring cell is usable).
+    """
+    H, W = field.shape
+    dy, dx, dist = (jnp.asarray(a) for a in _ring(inner, outer))
+    ar, ac = jnp.round(agent[1]).astype(jnp.int32), jnp.round(agent[0]).astype(jnp.int32)
+    here = field[jnp.clip(ar, 0, H - 1), jnp.clip(ac, 0, W - 1)]
+    r, c = ar + dy, ac + dx
+    inside = (r >= 0) & (r < H) & (c >= 0) & (c < W)
+    v = field[jnp.clip(r, 0, H - 1), jnp.clip(c, 0, W - 1)]
+    leak = (here - v) > 1.5 * dist
+    usable = inside & ~leak & (v < 0.5 * UNREACHABLE)
+    k = jnp.argmin(jnp.where(usable, v, jnp.inf))
+    stg = jnp.stack([c[k], r[k]]).astype(jnp.float32)
+    return stg, (here < 0.5 * UNREACHABLE) & jnp.any(usable)
+
+
+def choose_action(agent, heading, target, at_goal, has_path, turn_deg: float = 15.0):
+    """Turn toward ``target`` (cells, same frame as agent) unless within turn_deg; stop at the
+    goal or without a path. heading in the same frame (rad)."""
+    ang = jnp.arctan2(target[1] - agent[1], target[0] - agent[0])
+    err = (ang - heading + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    tol = jnp.deg2rad(turn_deg)
+    a = jnp.where(jnp.abs(err) <= tol, FORWARD, jnp.where(err > 0, LEFT, RIGHT))
+    return jnp.where(at_goal | ~has_path, STOP, a).astype(jnp.int32)
+
+
+def trace_path(field, agent, n: int = 40):
+    """Steepest 8-neighbour descent from the agent: [n, 2] cells (col, row), for drawing."""
+    H, W = field.shape
+    dr, dc = jnp.meshgrid(jnp.arange(-1, 2), jnp.arange(-1, 2), indexing="ij")
+
+    def body(rc, _):
+        r, c = rc
+        rr, cc = jnp.clip(r + dr, 0, H - 1).ravel(), jnp.clip(c + dc, 0, W - 1).ravel()
+        k = jnp.argmin(field[rr, cc])
+        nxt = (rr[k], cc[k])
+        return nxt, jnp.stack([nxt[1], nxt[0]])
+
+    start = (jnp.round(agent[1]).astype(jnp.int32), jnp.round(agent[0]).astype(jnp.int32))
+    _, path = jax.lax.scan(body, start, None, length=n)
+    return path

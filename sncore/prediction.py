@@ -1,0 +1,61 @@
+"""Human trajectory prediction [paper eqs. 11-13]: history (least squares), orientation, fusion.
+
+Positions are in metres in any fixed frame (world here), headings in the same frame.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+__all__ = ["push_history", "history_prediction", "orientation_prediction", "fusion_weights",
+           "fuse"]
+
+
+def push_history(hist_xy, hist_valid, xy, valid):
+    """Append the newest positions: hist_xy [N, n, 2], hist_valid bool[N, n] (oldest first)."""
+    hist_xy = jnp.concatenate([hist_xy[:, 1:], xy[:, None]], axis=1)
+    hist_valid = jnp.concatenate([hist_valid[:, 1:], valid[:, None]], axis=1)
+    return hist_xy, hist_valid
+
+
+def history_prediction(hist_xy, hist_valid, horizon: int):
+    """Least-squares line x(t), y(t) over the valid history, evaluated at t + k, k = 1..horizon.
+
+    hist_xy [N, n, 2] oldest first, the newest at time index n - 1. Returns (pred [N, K, 2],
+    ok bool[N]: at least 2 valid points). Equals ``numpy.polyfit(t, x, 1)`` on the valid points.
+    """
+    n = hist_xy.shape[1]
+    t = jnp.arange(n, dtype=jnp.float32)
+    w = hist_valid.astype(jnp.float32)  # [N, n]
+    cnt = w.sum(1)
+    tm = (w * t).sum(1) / jnp.maximum(cnt, 1.0)
+    pm = (w[..., None] * hist_xy).sum(1) / jnp.maximum(cnt, 1.0)[:, None]
+    dt = (t[None] - tm[:, None]) * w
+    var = (dt * dt).sum(1)
+    cov = (dt[..., None] * (hist_xy - pm[:, None])).sum(1)
+    slope = cov / jnp.maximum(var, 1e-9)[:, None]
+    slope = jnp.where((var > 1e-9)[:, None], slope, 0.0)
+    tk = (n - 1) + jnp.arange(1, horizon + 1, dtype=jnp.float32)
+    pred = pm[:, None] + slope[:, None] * (tk[None, :, None] - tm[:, None, None])
+    return pred, cnt >= 2
+
+
+def orientation_prediction(xy, heading, d_step, horizon: int):
+    """p_t + k d_step (cos theta, sin theta), k = 1..horizon: [N, K, 2]."""
+    k = jnp.arange(1, horizon + 1, dtype=jnp.float32)
+    d = jnp.stack([jnp.cos(heading), jnp.sin(heading)], -1)  # [N, 2]
+    return xy[:, None] + (k[None, :, None] * d_step) * d[:, None]
+
+
+def fusion_weights(w_base, alpha, horizon: int):
+    """w_hist_k = w_base alpha^k and w_orient_k = 1 - w_hist_k, k = 1..horizon."""
+    k = jnp.arange(1, horizon + 1, dtype=jnp.float32)
+    wh = w_base * alpha ** k
+    return wh, 1.0 - wh
+
+
+def fuse(p_hist, hist_ok, p_orient, w_base, alpha):
+    """Fused trajectory [N, K, 2]; humans without enough history use orientation alone."""
+    wh, wo = fusion_weights(w_base, alpha, p_hist.shape[1])
+    fused = wh[None, :, None] * p_hist + wo[None, :, None] * p_orient
+    return jnp.where(hist_ok[:, None, None], fused, p_orient)

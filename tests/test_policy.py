@@ -1,0 +1,250 @@
+"""SocialNav-Map stages against closed forms, numpy.polyfit, hand-built cases and the NumPy reference."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
+from envs.env import SocialNavEnv
+from envs.raycast import render_depth
+from experiments.reference import ReferencePolicy
+from sncore import coords, dynamic, planner, prediction, projection
+from sncore import policy as snm
+from sncore.config import Hyper, PolicyConfig, parse_set
+
+CAM = CameraConfig(width=24, height=18)
+PCFG = PolicyConfig.for_camera(CAM, map_cells=256, window_cells=64, max_humans=3)
+
+
+def depth_of(heights, pose, cam=CAM, res=0.05):
+    return render_depth(cam, jnp.asarray(heights), res, jnp.asarray(pose, jnp.float32),
+                        jnp.zeros((1, 2)), jnp.zeros(1, bool), 0.3, 1.7)
+
+
+@pytest.mark.parametrize("tilt", [0.0, 20.0])
+def test_flat_floor_gives_no_obstacles(tilt):
+    cam = CameraConfig(width=24, height=18, tilt_deg=tilt)
+    cfg = PolicyConfig.for_camera(cam, map_cells=256, window_cells=64)
+    hm = np.zeros((400, 400), np.float32)
+    pose = jnp.array([10.0, 10.0, 0.4])
+    obst, floor = projection.project_depth(depth_of(hm, pose, cam), pose, pose, cfg)
+    assert not np.asarray(obst).any()
+    assert np.asarray(floor).sum() > 20
+
+
+@pytest.mark.parametrize("tilt,heading", [(0.0, 0.0), (0.0, 1.0), (15.0, -2.0)])
+def test_wall_lands_at_its_range_and_bearing(tilt, heading):
+    cam = CameraConfig(width=24, height=18, tilt_deg=tilt)
+    cfg = PolicyConfig.for_camera(cam, map_cells=256, window_cells=64)
+    res = 0.05
+    n = 400
+    hm = np.zeros((n, n), np.float32)
+    start = np.array([10.013, 10.007, heading])  # off the cell grid: no rounding ties
+    # a wall across the view at 2 m: cells whose projection on the heading exceeds 2 m
+    ys, xs = np.mgrid[:n, :n] * res
+    along = (xs - start[0]) * math.cos(heading) + (ys - start[1]) * math.sin(heading)
+    hm[along >= 2.0] = 2.5
+    pose = jnp.asarray(start, jnp.float32)
+    obst, _ = projection.project_depth(depth_of(hm, pose, cam), pose, pose, cfg)
+    rr, cc = np.nonzero(np.asarray(obst))
+    assert len(rr) > 5
+    # start-anchored map frame: the wall is at map x = centre + 2 m, whatever the heading
+    half = cfg.map_cells // 2
+    x_m = (cc - half) * res
+    y_m = (rr - half) * res
+    assert np.all(np.abs(x_m - 1.975) <= 0.08)
+    # widest azimuth any pixel has (a tilted camera's top corners see wider than hfov / 2)
+    f = cam.focal_px
+    xs_ = (np.arange(cam.width) - (cam.width - 1) / 2) / f
+    ys_ = (np.arange(cam.height) - (cam.height - 1) / 2) / f
+    tau = math.radians(tilt)
+    fov = np.abs(np.arctan2(xs_[None, :], math.cos(tau) + ys_[:, None] * math.sin(tau))).max()
+    assert np.all(np.abs(np.arctan2(y_m, x_m)) <= fov + 0.05)
+    # and the reference projects the same cells
+    ref = ReferencePolicy(cfg)
+    ref.reset({"pose": start, "humans_xy": np.zeros((1, 2))})
+    ref.project(np.asarray(depth_of(hm, pose, cam)), start)
+    # float32 here, float64 there: a few points round to the neighbouring cell
+    diff = (ref.static != np.asarray(obst)).sum()
+    assert diff <= 0.1 * np.asarray(obst).sum(), (diff, np.asarray(obst).sum())
+
+
+def test_history_prediction_equals_polyfit():
+    rng = np.random.default_rng(0)
+    n, K, N = 10, 10, 6
+    xy = rng.normal(size=(N, n, 2)).astype(np.float32)
+    valid = rng.random((N, n)) > 0.3
+    valid[0] = True
+    valid[1] = False
+    valid[1, -1] = True  # one point only: not enough
+    pred, ok = prediction.history_prediction(jnp.asarray(xy), jnp.asarray(valid), K)
+    pred, ok = np.asarray(pred), np.asarray(ok)
+    t = np.arange(n)
+    for i in range(N):
+        assert ok[i] == (valid[i].sum() >= 2)
+        if not ok[i]:
+            continue
+        tk = n - 1 + np.arange(1, K + 1)
+        for d in range(2):
+            a, b = np.polyfit(t[valid[i]], xy[i, valid[i], d], 1)
+            np.testing.assert_allclose(pred[i, :, d], a * tk + b, rtol=1e-4, atol=1e-4)
+
+
+def test_orientation_and_fusion_weights():
+    p = prediction.orientation_prediction(jnp.array([[1.0, 2.0]]), jnp.array([math.pi / 2]), 0.05, 10)
+    np.testing.assert_allclose(np.asarray(p)[0, -1], [1.0, 2.5], atol=1e-6)
+    wh, wo = prediction.fusion_weights(0.8, 0.5, 4)
+    np.testing.assert_allclose(np.asarray(wh), [0.4, 0.2, 0.1, 0.05], rtol=1e-6)
+    np.testing.assert_allclose(np.asarray(wh + wo), 1.0)
+    hist = jnp.ones((1, 4, 2))
+    orient = jnp.zeros((1, 4, 2))
+    f = prediction.fuse(hist, jnp.array([True]), orient, 0.8, 0.5)
+    np.testing.assert_allclose(np.asarray(f)[0, :, 0], [0.4, 0.2, 0.1, 0.05], rtol=1e-6)
+    f = prediction.fuse(hist, jnp.array([False]), orient, 0.8, 0.5)
+    assert np.all(np.asarray(f) == 0)  # no history: orientation alone
+
+
+def test_decay_removes_disk_exactly_after_t_decay_and_keeps_walls():
+    M = 64
+    layer = dynamic.empty_layer(M)
+    layer = dynamic.stamp_disks(layer, jnp.array([[30.0, 20.0]]), jnp.array([5.0]), jnp.array([True]),
+                                t=7, t_decay=5.0, max_r=10)
+    disk = np.asarray(dynamic.active(layer, 7))
+    yy, xx = np.mgrid[:M, :M]
+    np.testing.assert_array_equal(disk, (xx - 30) ** 2 + (yy - 20) ** 2 <= 25)
+    assert np.array_equal(np.asarray(dynamic.active(layer, 12)), disk)  # t - t_create = 5 <= T_decay
+    assert not np.asarray(dynamic.active(layer, 13)).any()  # 6 > T_decay: gone
+    # the static map is a different array: a wall under the disk stays after expiry
+    wall = np.zeros((M, M), bool)
+    wall[20, :] = True
+    combined_late = wall | np.asarray(dynamic.active(layer, 13))
+    np.testing.assert_array_equal(combined_late, wall)
+
+
+def test_intermediate_goal_on_segment():
+    a = jnp.array([32.0, 32.0])
+    g = jnp.array([200.0, 100.0])
+    ig = np.asarray(coords.intermediate_goal(a, g, 64, True))
+    d = np.asarray(g - a)
+    np.testing.assert_allclose(np.linalg.norm(ig - np.asarray(a)), 64 / 3, rtol=1e-5)
+    cross = (ig - np.asarray(a))[0] * d[1] - (ig - np.asarray(a))[1] * d[0]
+    assert abs(cross) < 1e-3
+    inside = np.asarray(coords.intermediate_goal(a, jnp.array([40.0, 50.0]), 64, True))
+    np.testing.assert_allclose(inside, [40.0, 50.0])
+    clamped = np.asarray(coords.intermediate_goal(a, g, 64, False))
+    np.testing.assert_allclose(clamped, [60.0, 60.0])
+
+
+def test_world_map_roundtrip_and_rotation():
+    start = jnp.array([3.0, 4.0, 0.7])
+    p = jnp.array([[3.0 + math.cos(0.7), 4.0 + math.sin(0.7)]])  # 1 m straight ahead of the start
+    m = np.asarray(coords.world_to_map(p, start, PCFG))[0]
+    np.testing.assert_allclose(m, [PCFG.map_cells // 2 + 20, PCFG.map_cells // 2], atol=1e-4)
+    np.testing.assert_allclose(np.asarray(coords.map_to_world(jnp.asarray(m), start, PCFG)), np.asarray(p[0]), atol=1e-5)
+
+
+def _obs(pose, goal, depth):
+    return {"pose": jnp.asarray(pose, jnp.float32), "goal": jnp.asarray(goal, jnp.float32), "depth": depth,
+            "humans_xy": jnp.zeros((3, 2)), "humans_heading": jnp.zeros(3),
+            "humans_valid": jnp.zeros(3, bool), "blocked": jnp.bool_(False)}
+
+
+def test_turns_toward_a_goal_behind_it():
+    cfg = snm.make_config(PCFG)
+    hm = np.zeros((200, 200), np.float32)
+    for heading, want in [(0.3, 2), (-0.3, 3)]:  # goal behind, slightly to the left / right
+        pose = [5.0, 5.0, heading]
+        goal = [3.0, 5.0 + (0.3 if heading > 0 else -0.3)]
+        obs = _obs(pose, goal, depth_of(hm, pose))
+        st = snm.init(cfg, obs)
+        _, a, info = jax.jit(snm.act)(cfg, st, obs)
+        assert int(a) == want
+
+
+@pytest.fixture(scope="module")
+def door_env():
+    """A 6.4 m plan: a wall across the middle with one door, no humans."""
+    n = 128
+    hm = np.zeros((n, n), np.float32)
+    hm[:2] = hm[-2:] = hm[:, :2] = hm[:, -2:] = 2.5
+    hm[:, 63:65] = 2.5
+    hm[90:108, 63:65] = 0.0  # the door: y in [4.5, 5.4) m
+    cfg = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=2.0, geodesic_max_m=8.0, furniture=0),
+                    camera=CAM, humans=HumanConfig(fixed_count=0, min_humans=0, max_humans=1), max_steps=150)
+    return SocialNavEnv(cfg, heights=hm)
+
+
+def test_goes_round_a_wall_through_its_door(door_env):
+    env = door_env
+    # a window that holds the detour (the local minimum of a smaller one is a known limit)
+    cfg = snm.make_config(PolicyConfig.for_camera(CAM, map_cells=256, window_cells=128, max_humans=3))
+    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    sim = s.pipeline_state
+    start = jnp.array([1.5, 1.5, 0.0])
+    goal = jnp.array([5.0, 1.5])
+    sim = sim.replace(pose=start, ep=sim.ep.replace(start=start, goal=goal))
+    s = s.replace(pipeline_state=sim, obs=env.observe(sim))
+    st = snm.init(cfg, s.obs)
+    act, step = jax.jit(snm.act), jax.jit(env.step)
+    poses = []
+    for _ in range(150):
+        st, a, _ = act(cfg, st, s.obs)
+        s = step(s, a)
+        poses.append(np.asarray(s.pipeline_state.pose))
+        if bool(s.pipeline_state.done):
+            break
+    poses = np.array(poses)
+    assert env.success(s.pipeline_state), poses[-1]
+    crossing = poses[np.argmax(poses[:, 0] > 3.2)]
+    assert 4.5 <= crossing[1] <= 5.4  # through the door, not through the wall
+
+
+def test_actions_match_reference(door_env):
+    """Same observation sequences into both; actions agree on >= 95% of steps."""
+    env = SocialNavEnv(EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=3),
+                                 camera=CAM, humans=HumanConfig(max_humans=3, min_humans=2, area_per_human_m2=10.0),
+                                 max_steps=60))
+    cfg = snm.make_config(PCFG)
+    act, step, reset = jax.jit(snm.act), jax.jit(env.step), jax.jit(env.reset)
+    agree = total = 0
+    for e in range(4):
+        s = reset(jax.random.PRNGKey(100 + e))
+        st = snm.init(cfg, s.obs)
+        ref = ReferencePolicy(PCFG)
+        ref.reset(jax.tree_util.tree_map(np.asarray, s.obs))
+        for _ in range(env.cfg.max_steps):
+            st, a, _ = act(cfg, st, s.obs)
+            ra, _ = ref.step(jax.tree_util.tree_map(np.asarray, s.obs))
+            agree += int(a) == ra
+            total += 1
+            s = step(s, a)  # the JAX policy drives; both see the same observations
+            if bool(s.pipeline_state.done):
+                break
+    assert total > 60
+    print(f"actions agree on {agree}/{total} steps")
+    assert agree / total >= 0.95, (agree, total)
+
+
+def test_hyperparameters_are_traced_and_validated():
+    traces = []
+
+    def f(cfg, st, obs):
+        traces.append(1)
+        return snm.act(cfg, st, obs)
+
+    f = jax.jit(f)
+    hm = np.zeros((200, 200), np.float32)
+    obs = _obs([5.0, 5.0, 0.0], [8.0, 5.0], depth_of(hm, [5.0, 5.0, 0.0]))
+    for h in [Hyper(), Hyper(r_human=0.4, alpha=0.7), Hyper(fusion=False)]:
+        cfg = snm.make_config(PCFG, h)
+        f(cfg, snm.init(cfg, obs), obs)
+    assert len(traces) == 1
+    with pytest.raises(ValueError, match=r"alpha must be in \[0.0, 1.0\]"):
+        snm.make_config(PCFG, Hyper(alpha=2.0))
+    with pytest.raises(ValueError, match="unknown hyperparameter"):
+        parse_set(["radius=1"])
+    assert float(parse_set(["r_human=0.3", "fusion=false"]).r_human) == 0.3

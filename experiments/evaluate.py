@@ -52,6 +52,8 @@ def build_env(args):
         raise ValueError(f"--humans must be in [0, 16]; got {args.humans}")
     hum = HumanConfig() if args.humans is None else HumanConfig(
         fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
+    if getattr(args, "humans_react", False):
+        hum = dataclasses.replace(hum, react_to_robot=True)
     cfg = EnvConfig(scene=scene, humans=hum)
     env = SocialNavEnv(cfg, heights=heights)
     if heights is not None:
@@ -161,6 +163,8 @@ def add_parser(sub):
     p.add_argument("--map", default=None, help="floor plan file: PNG (dark = wall) or .npy bool (True = wall)")
     p.add_argument("--map-resolution", type=float, default=0.05, help="metres per cell of --map")
     p.add_argument("--humans", type=int, default=None, help="humans per episode (default: by free area, 2-6)")
+    p.add_argument("--humans-react", action="store_true",
+                   help="humans wait while the robot is close ahead (default: they ignore it, as in the paper)")
     p.add_argument("--batch", type=int, default=128, help="episodes stepped in lockstep per chunk")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",

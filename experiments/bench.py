@@ -105,6 +105,8 @@ def run(args) -> int:
         sizes = _positive_ints(args.sizes, "--sizes")
         if not 1 <= args.batch <= 4096:
             raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+        if not 1 <= args.repeats <= 100:
+            raise ValueError(f"--repeats must be in [1, 100]; got {args.repeats}")
         rows = bench_eikonal(sizes, args.batch, seed=args.seed, repeats=args.repeats)
         print(f"\nEikonal, batch {args.batch}, {len(jax.devices())} XLA host device(s), "
               f"{platform.processor() or platform.machine()}")

@@ -127,12 +127,12 @@ def run(args) -> int:
         raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
     if not 1 <= args.batch <= 4096:
         raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+    from sncore.config import PolicyConfig, parse_set
+
+    hyper = parse_set(args.set).validate(PolicyConfig())
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     env = build_env(args)
-    from sncore.config import parse_set
-
-    hyper = parse_set(args.set)
     res = evaluate(env, methods, args.episodes, args.seed, args.batch,
                    save_dir=out if args.save_episodes else None, hyper=hyper)
     summary = {m: aggregate({k: per[k] for k in METRICS + EXTRA}) for m, (per, _) in res.items()}

@@ -116,47 +116,49 @@ def _solve(free, source, init, changed, max_rounds: int, tol: float):
     means ``init`` is already the solution (zero sweeps).
     The four sweep directions come in two pairs that share one shear: (+i, +j)
     then (-i, -j) on anti-diagonals i + j, and (+i, -j) then (-i, +j) on the
-    j-flipped grid; the reverse sweep scans the same layout backwards. The solve stops once both pairs in a row changed no cell by
-    more than ``tol``, or after ``max_rounds`` rounds (four sweeps each).
+    j-flipped grid; the reverse sweep scans the same layout backwards. The solve
+    stops once both pairs in a row changed no cell by more than ``tol``, or after
+    ``max_rounds`` rounds (four sweeps each).
     Returns (field float32[H, W], rounds int32, half rounds rounded up).
     """
     h, w = free.shape
     src = source & free
     u0 = jnp.where(src, 0.0, jnp.where(free, init, UNREACHABLE)).astype(jnp.float32)
-    floor = jnp.where(free, 0.0, UNREACHABLE).astype(jnp.float32)
-    floors = [_shear(_orient(floor, d), UNREACHABLE) for d in (0, 2)]
     # A leading axis of size 1 makes XLA:CPU emit a much faster scan body, and
     # barriers keep the shears out of the scan (each measured about 2x).
     fwd = jax.vmap(functools.partial(_sweep, reverse=False))
     rev = jax.vmap(functools.partial(_sweep, reverse=True))
     barrier = lax.optimization_barrier
 
-    def pair(d):
-        fl = floors[d // 2][None]
-
+    def pair(d, fl):
         def run(u):
             s = barrier(_shear(_orient(u, d), UNREACHABLE))
-            s = barrier(fwd(s[None], fl)[0])
-            s = barrier(rev(s[None], fl)[0])
+            s = barrier(fwd(s[None], fl[None])[0])
+            s = barrier(rev(s[None], fl[None])[0])
             return _orient(_unshear(s, w), d)
 
         return run
 
-    branches = [pair(0), pair(2)]
+    def solve(u0):
+        floor = jnp.where(free, 0.0, UNREACHABLE).astype(jnp.float32)
+        branches = [pair(d, _shear(_orient(floor, d), UNREACHABLE)) for d in (0, 2)]
 
-    def cond(carry):
-        _, quiet, k = carry
-        return (quiet < 2) & (k < 2 * max_rounds)
+        def cond(carry):
+            _, quiet, k = carry
+            return (quiet < 2) & (k < 2 * max_rounds)
 
-    def body(carry):
-        u, quiet, k = carry
-        new = lax.switch(k % 2, branches, u)
-        moved = jnp.max(jnp.abs(new - u)) > tol
-        return new, jnp.where(moved, 0, quiet + 1), k + 1
+        def body(carry):
+            u, quiet, k = carry
+            new = lax.switch(k % 2, branches, u)
+            moved = jnp.max(jnp.abs(new - u)) > tol
+            return new, jnp.where(moved, 0, quiet + 1), k + 1
 
-    quiet0 = jnp.where(changed, 0, 2).astype(jnp.int32)
-    u, _, pairs = lax.while_loop(cond, body, (u0, quiet0, jnp.int32(0)))
-    return u, (pairs + 1) // 2
+        u, _, pairs = lax.while_loop(cond, body, (u0, jnp.int32(0), jnp.int32(0)))
+        return u, (pairs + 1) // 2
+
+    # A real branch (grids are solved one at a time, also under vmap): an unchanged or
+    # disabled solve skips the setup as well as the sweeps.
+    return lax.cond(changed, solve, lambda u: (u, jnp.int32(0)), u0)
 
 
 def _single(free, source, max_rounds, tol, enabled=True):

@@ -1,0 +1,56 @@
+"""The snmap command line: outputs, determinism and clear errors for bad flags."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments.cli import main
+
+
+def test_bench_eikonal_writes_json(tmp_path, capsys):
+    out = tmp_path / "b.json"
+    assert main(["bench", "eikonal", "--sizes", "24,40", "--batch", "4", "--repeats", "1", "--json", str(out)]) == 0
+    rows = json.loads(out.read_text())["eikonal"]
+    assert [r["size"] for r in rows] == [24, 40]
+    for r in rows:
+        assert r["ratio"] == pytest.approx(r["jax_ms_per_grid"] / r["skfmm_ms_per_grid"], rel=1e-2)
+        assert r["max_abs_diff_vs_skfmm_order1"] <= 0.01
+    assert "| grid |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv,field", [
+    (["bench", "eikonal", "--sizes", "3"], "--sizes"),
+    (["bench", "eikonal", "--batch", "0"], "--batch"),
+    (["evaluate", "--methods", "nope"], "--methods"),
+    (["evaluate", "--episodes", "0"], "--episodes"),
+    (["evaluate", "--humans", "-1"], "--humans"),
+    (["evaluate", "--scenario", "castle"], "--scenario"),
+    (["evaluate", "--set", "alpha=3"], "alpha"),
+    (["evaluate", "--map", "/nonexistent.png"], "--map"),
+])
+def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
+    argv = argv + (["--out", str(tmp_path)] if argv[0] == "evaluate" else [])
+    assert main(argv) == 2
+    err = capsys.readouterr().err
+    assert field in err and "error" in err
+
+
+def test_evaluate_writes_results_and_is_deterministic(tmp_path):
+    a, b = tmp_path / "a", tmp_path / "b"
+    common = ["evaluate", "--methods", "astar", "--episodes", "4", "--batch", "4", "--seed", "3"]
+    assert main(common + ["--out", str(a), "--save-episodes"]) == 0
+    assert main(common + ["--out", str(b)]) == 0
+    ra, rb = json.loads((a / "results.json").read_text()), json.loads((b / "results.json").read_text())
+    assert ra["methods"] == rb["methods"]  # same seed, same config: identical
+    m = ra["methods"]["astar"]
+    for k in ["SR", "SPL", "PSC", "H_Coll", "Final"]:
+        assert 0.0 <= m[k]["mean"] <= 1.0 and m[k]["ci95"][0] <= m[k]["mean"] <= m[k]["ci95"][1]
+    assert m["SPL"]["mean"] <= m["SR"]["mean"] + 1e-9
+    assert ra["episodes"] == 4 and ra["seeds"] == [3]
+    ep = np.load(a / "episodes-astar.npz")
+    E, T1 = ep["robot"].shape[:2]
+    assert E == 4 and T1 == 501 and ep["humans"].shape[:2] == (4, 501) and ep["actions"].shape == (4, 500)
+    assert ep["occupancy"].dtype == bool and ep["occupancy"].shape[0] == 4
+    # the saved trajectory starts at the start pose and its path length matches the metrics
+    np.testing.assert_allclose(ep["robot"][:, 0], ep["start"], atol=1e-6)

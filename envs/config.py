@@ -123,7 +123,7 @@ class EnvConfig:
     max_steps: int = 500
     success_m: float = 0.2
     psc_m: float = 1.0
-    humans_in_view_only: bool = False  # observation lists only humans in FOV and range
+    humans_in_view_only: bool = False  # observation lists only humans in FOV, in range, unoccluded
 
     def __post_init__(self):
         _check("max_steps", self.max_steps, 1, 100000)

@@ -143,6 +143,24 @@ class SocialNavEnv(Env):
         dist = jnp.linalg.norm(sim.pose[:2] - sim.ep.goal)
         return sim.stopped & ~sim.collided & (dist <= self.cfg.success_m)
 
+    def visible(self, sim: SimState):
+        """bool[N]: humans in the horizontal field of view, within range, and not hidden behind
+        anything taller than the camera along the line of sight (32 samples per sight line)."""
+        cfg = self.cfg
+        hs, ep = sim.humans, sim.ep
+        rel = hs.xy - sim.pose[None, :2]
+        ang = _wrap(jnp.arctan2(rel[:, 1], rel[:, 0]) - sim.pose[2])
+        dist = jnp.linalg.norm(rel, axis=-1)
+        in_fov = (jnp.abs(ang) <= jnp.deg2rad(cfg.camera.hfov_deg) / 2) & (dist <= cfg.camera.max_depth_m)
+        # stop short of the body: the human's own radius is not an occluder
+        frac = jnp.linspace(0.0, 1.0, 32)[None, :, None] * jnp.maximum(dist - cfg.humans.radius_m, 0.0)[:, None, None]
+        pts = sim.pose[None, None, :2] + frac * (rel / jnp.maximum(dist, 1e-6)[:, None])[:, None, :]
+        H, W = ep.heights.shape
+        c = jnp.clip(jnp.round(pts[..., 0] / self.res).astype(jnp.int32), 0, W - 1)
+        r = jnp.clip(jnp.round(pts[..., 1] / self.res).astype(jnp.int32), 0, H - 1)
+        clear = jnp.all(ep.heights[r, c] <= cfg.camera.height_m, axis=-1)
+        return in_fov & clear
+
     def observe(self, sim: SimState):
         cfg = self.cfg
         ep, hs = sim.ep, sim.humans
@@ -151,10 +169,7 @@ class SocialNavEnv(Env):
                              key=jax.random.fold_in(sim.key, 7))
         valid = ep.human_valid
         if cfg.humans_in_view_only:
-            rel = hs.xy - sim.pose[None, :2]
-            ang = _wrap(jnp.arctan2(rel[:, 1], rel[:, 0]) - sim.pose[2])
-            valid = valid & (jnp.abs(ang) <= jnp.deg2rad(cfg.camera.hfov_deg) / 2) & (
-                jnp.linalg.norm(rel, axis=-1) <= cfg.camera.max_depth_m)
+            valid = valid & self.visible(sim)
         return {"depth": depth, "pose": sim.pose, "goal": ep.goal,
                 "humans_xy": hs.xy, "humans_heading": hs.heading, "humans_valid": valid,
                 "blocked": sim.blocked, "t": sim.t}

@@ -54,7 +54,7 @@ def build_env(args):
         fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
     if getattr(args, "humans_react", False):
         hum = dataclasses.replace(hum, react_to_robot=True)
-    cfg = EnvConfig(scene=scene, humans=hum)
+    cfg = EnvConfig(scene=scene, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
     env = SocialNavEnv(cfg, heights=heights)
     if heights is not None:
         _check_map_has_episodes(env)
@@ -67,7 +67,7 @@ def _check_map_has_episodes(env):
     from envs.episode import sample_episode
 
     ep = jax.jit(lambda k: sample_episode(k, env.fixed, env.cfg, env.res))(jax.random.PRNGKey(0))
-    if not bool(ep.ok) and float(ep.geodesic_m) <= 0:
+    if not bool(ep.ok):
         raise ValueError("--map: no reachable start/goal pair with the robot's footprint clear "
                          f"at geodesic distance in [{env.cfg.scene.geodesic_min_m}, "
                          f"{env.cfg.scene.geodesic_max_m}] m")
@@ -165,6 +165,8 @@ def add_parser(sub):
     p.add_argument("--humans", type=int, default=None, help="humans per episode (default: by free area, 2-6)")
     p.add_argument("--humans-react", action="store_true",
                    help="humans wait while the robot is close ahead (default: they ignore it, as in the paper)")
+    p.add_argument("--humans-in-view", action="store_true",
+                   help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
     p.add_argument("--batch", type=int, default=128, help="episodes stepped in lockstep per chunk")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",

@@ -223,3 +223,17 @@ def test_config_errors_name_the_field():
         HumanConfig(speed_lo=1.0, speed_hi=0.5)
     with pytest.raises(ValueError, match="scenario must be one of"):
         SceneConfig(scenario="castle")
+
+
+def test_visibility_respects_fov_range_and_walls(env):
+    s = jax.jit(env.reset)(jax.random.PRNGKey(5))
+    sim = s.pipeline_state
+    n = sim.ep.heights.shape[0]
+    hm = jnp.zeros_like(sim.ep.heights).at[:, 70:72].set(2.5)  # a wall at x = 3.5 m
+    ep = sim.ep.replace(heights=hm)
+    pose = jnp.array([2.0, 3.0, 0.0])
+    xy = jnp.array([[3.0, 3.0], [2.0, 4.5], [5.0, 3.0]])  # ahead; to the side (out of view); behind the wall
+    sim = sim.replace(ep=ep.replace(human_valid=jnp.ones(3, bool)), pose=pose,
+                      humans=sim.humans.replace(xy=xy))
+    np.testing.assert_array_equal(np.asarray(env.visible(sim)), [True, False, False])
+    del n

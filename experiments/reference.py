@@ -48,6 +48,7 @@ class ReferencePolicy:
         self.t = 0
         self.stuck = 0
         self.lost = 0
+        self.last = FORWARD
 
     # --- stages -----------------------------------------------------------------------------
     def project(self, depth, pose):
@@ -248,5 +249,8 @@ class ReferencePolicy:
             err = (ang - heading + math.pi) % (2 * math.pi) - math.pi
             tol = math.radians(15.0)
             action = FORWARD if abs(err) <= tol else (LEFT if err > 0 else RIGHT)
+            if {action, self.last} == {LEFT, RIGHT}:  # no dithering: keep turning the same way
+                action = self.last
+        self.last = action
         self.t += 1
         return action, {"obstacles": obstacles, "field": field, "stg": stg, "window_origin": (r0, c0)}

@@ -40,6 +40,7 @@ class PolicyState:
     t: jax.Array  # int32 steps taken
     stuck: jax.Array  # int32 consecutive blocked steps
     lost: jax.Array  # int32 consecutive steps without a path
+    last: jax.Array  # int32 previous action
 
 
 VARIANTS = {
@@ -67,7 +68,7 @@ def init(config: SNMConfig, obs) -> PolicyState:
                        static=jnp.zeros((M, M), bool), expire=dynamic.empty_layer(M),
                        marks=jnp.zeros((M, M), bool), hist_xy=jnp.zeros((N, n, 2), jnp.float32),
                        hist_valid=jnp.zeros((N, n), bool), t=jnp.int32(0), stuck=jnp.int32(0),
-                       lost=jnp.int32(0))
+                       lost=jnp.int32(0), last=jnp.int32(planner.FORWARD))
 
 
 def _predicted_disks(config, st, obs):
@@ -161,12 +162,17 @@ def act(config: SNMConfig, st: PolicyState, obs):
     # No path: the released code stops, which ends the episode. Collision marks are the usual
     # culprit (they can close a door), so drop them and turn to look around; stop only after
     # a full turn's worth of steps without a path.
+    # No dithering: a turn right after the opposite turn keeps the previous direction (the
+    # short-term goal can flip between two near-equal cells as the view changes).
+    flip = ((action == planner.LEFT) & (st.last == planner.RIGHT)) | ((action == planner.RIGHT) & (st.last == planner.LEFT))
+    action = jnp.where(flip, st.last, action)
     ok = has_path | near
     lost = jnp.where(ok, 0, st.lost + 1)
     give_up = lost > c.lost_steps
     action = jnp.where(ok, action, jnp.where(give_up, planner.STOP, planner.LEFT)).astype(jnp.int32)
     marks = jnp.where(ok, marks, False)
-    new = st.replace(static=static, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost)
+    new = st.replace(static=static, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
+                     last=action)
     info = {"window_origin": jnp.stack([r0, c0]), "obstacles": obstacles, "dynamic": dyn_w,
             "field": field, "stg": stg, "goal_window": goal_w, "has_path": has_path,
             "path": planner.trace_path(field, agent_l), "pred_history": preds[0],

@@ -24,7 +24,7 @@ class PolicyConfig:
 
     map_cells: int = 512  # global map edge (cells); 25.6 m at 5 cm so any 12.8 m scene fits around the start
     resolution_m: float = 0.05
-    window_cells: int = 128  # local planning window edge (6.4 m): smaller than the scene
+    window_cells: int = 192  # local planning window edge (9.6 m): smaller than the scene; 128 left detours out (no-human SR 94.1 vs 96.1%)
     history: int = 10  # positions kept per human for the history predictor
     horizon: int = 10  # predicted steps
     max_humans: int = 6

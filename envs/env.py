@@ -7,7 +7,6 @@ collision (centres closer than robot + human radius) or after ``max_steps`` step
 
 from __future__ import annotations
 
-import functools
 
 import flax.struct
 import jax
@@ -81,13 +80,11 @@ class SocialNavEnv(Env):
         heights = generate(k_plan, self.cfg.scene) if self.fixed is None else self.fixed
         ep = sample_episode(k_ep, heights, self.cfg, self.res)
         hs = init_humans(k_h, ep, self.cfg)
-        n = ep.human_valid.shape[0]
         d0 = self._human_dist(ep.start[:2], hs, ep)
         sim = SimState(ep=ep, humans=hs, pose=ep.start, t=jnp.int32(0), done=jnp.bool_(False),
                        stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
                        path_m=jnp.float32(0.0), psc_steps=jnp.int32(0), min_human_m=d0,
                        bumps=jnp.int32(0), key=k_s)
-        del n
         return State(pipeline_state=sim, obs=self.observe(sim), reward=jnp.float32(0.0),
                      done=jnp.float32(0.0), metrics={}, info={})
 

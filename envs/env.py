@@ -7,7 +7,6 @@ collision (centres closer than robot + human radius) or after ``max_steps`` step
 
 from __future__ import annotations
 
-
 import flax.struct
 import jax
 import jax.numpy as jnp

@@ -47,6 +47,17 @@ def _furnish(key, heights, door_zone, cfg, n):
     return heights
 
 
+def _wall_piece(across, along, pos, lo, hi, u, door, margin, res):
+    """A wall _T cells thick at ``across`` = pos, spanning ``along`` in [lo, hi), with a door
+    gap centred at a fraction u of the span (kept ``margin`` from its ends). Returns
+    (wall cells, door zone: 0.8 m either side of the wall, one door width along it)."""
+    piece = _band(across, pos, _T) & (along >= lo) & (along < hi)
+    dc = lo + margin + u * jnp.maximum(hi - lo - 2 * margin, 0.0)
+    gap = jnp.abs(along - dc) < door / 2
+    zone = (jnp.abs(along - dc) < door) & (jnp.abs(across - pos) < 0.8 / res)
+    return piece & ~gap, zone
+
+
 def _apartments(key, cfg, n):
     res = cfg.resolution_m
     door = cfg.door_m / res
@@ -67,20 +78,12 @@ def _apartments(key, cfg, n):
     margin = door / 2 + 2 * _T + 2
     for k in range(2):
         for s in range(3):
-            # vertical wall k, between horizontal edges s and s+1
-            lo, hi = edges_y[s], edges_y[s + 1]
-            piece = _band(xx, xv[k], _T) & (yy >= lo) & (yy < hi)
-            dc = lo + margin + uv[k, s] * jnp.maximum(hi - lo - 2 * margin, 0.0)
-            gap = jnp.abs(yy - dc) < door / 2
-            wall = wall | (piece & keep_v[k, s] & ~gap)
-            door_zone = door_zone | ((jnp.abs(yy - dc) < door) & (jnp.abs(xx - xv[k]) < 0.8 / res))
-            # horizontal wall k, between vertical edges s and s+1
-            lo, hi = edges_x[s], edges_x[s + 1]
-            piece = _band(yy, yh[k], _T) & (xx >= lo) & (xx < hi)
-            dc = lo + margin + uh[k, s] * jnp.maximum(hi - lo - 2 * margin, 0.0)
-            gap = jnp.abs(xx - dc) < door / 2
-            wall = wall | (piece & keep_h[k, s] & ~gap)
-            door_zone = door_zone | ((jnp.abs(xx - dc) < door) & (jnp.abs(yy - yh[k]) < 0.8 / res))
+            # vertical wall k between horizontal edges s and s+1; then the transposed case
+            for across, along, pos, edges, u, keep in ((xx, yy, xv[k], edges_y, uv[k, s], keep_v[k, s]),
+                                                        (yy, xx, yh[k], edges_x, uh[k, s], keep_h[k, s])):
+                piece, zone = _wall_piece(across, along, pos, edges[s], edges[s + 1], u, door, margin, res)
+                wall = wall | (piece & keep)
+                door_zone = door_zone | zone
     heights = jnp.where(wall, cfg.wall_height_m, 0.0).astype(jnp.float32)
     return _furnish(kf, heights, door_zone | wall, cfg, n)
 

@@ -234,9 +234,7 @@ class ReferencePolicy:
             stg, ok = self.stg(field, a_l)
         dist_goal = float(np.linalg.norm(np.asarray(obs["goal"]) - pose[:2]))
         near = dist_goal <= 2 * c.ring_outer_cells * res
-        target = g_l - 0 if near else stg
-        if near:
-            target = goal - [c0, r0]
+        target = goal - [c0, r0] if near else stg
         good = ok or near
         self.lost = 0 if good else self.lost + 1
         if not good:

@@ -10,7 +10,6 @@ import dataclasses
 import math
 
 import flax.struct
-import jax.numpy as jnp
 
 
 def _check(name, value, lo, hi):
@@ -100,15 +99,6 @@ class Hyper:
         _check("dilation", float(self.dilation), 0.0, cfg.max_dilation_cells)
         _check("goal_dilation", float(self.goal_dilation), 0.0, cfg.max_dilation_cells)
         return self
-
-    def as_arrays(self) -> "Hyper":
-        return jax_tree_map(jnp.asarray, self)
-
-
-def jax_tree_map(f, tree):
-    import jax
-
-    return jax.tree_util.tree_map(f, tree)
 
 
 HYPER_FIELDS = {f.name: f.type for f in dataclasses.fields(Hyper)}

@@ -86,7 +86,7 @@ def _predicted_disks(config, st, obs):
     any_pred = use_h | use_o  # [N]
     # without fusion both predictions are stamped, unblended
     first = jnp.where(h.fusion, fused, jnp.where(use_h[:, None, None], p_hist, p_orient))
-    first_on = jnp.where(h.fusion, any_pred, use_h | use_o)
+    first_on = any_pred
     second_on = ~h.fusion & use_h & use_o
     N = xy.shape[0]
     centres = jnp.concatenate([xy[:, None], first, p_orient], axis=1).reshape(-1, 2)

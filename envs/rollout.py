@@ -1,9 +1,22 @@
-"""Batched lockstep rollouts: B episodes step together under vmap, finished ones are masked."""
+"""Episode pools: S slots step in a compiled loop, a finished slot takes the next pending episode.
+
+Each slot is stepped with a real branch (``lax.cond`` inside a sequential scan over slots), so
+a slot whose episode ended, or that has nothing left to run, costs (almost) nothing, and a
+run ends as soon as every episode is done instead of at ``max_steps``. An episode's result
+depends only on its key (episode ``i`` of a run uses ``keys[i]``): the same for any slot
+count, any device count and with or without refilling.
+
+A run is a sequence of compiled *segments* of at most ``segment_steps`` steps; between two
+segments the host reads how many episodes have finished (progress with an ETA). The pool is
+split over the JAX devices (``shard_map``): device ``d`` runs a contiguous block of episodes
+with its own slots, so the same code runs on 1 or several CPU devices or GPUs.
+"""
 
 from __future__ import annotations
 
 import functools
 
+import flax.struct
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -11,76 +24,192 @@ from jax.sharding import Mesh, PartitionSpec
 
 from envs.metrics import episode_metrics
 
-__all__ = ["rollout", "rollout_batch"]
+__all__ = ["run_episodes", "rollout_batch", "MAX_REDRAWS"]
+
+MAX_REDRAWS = 8  # an episode whose sampling failed (ep.ok False) is redrawn up to this often
 
 
-def rollout(env, policy, key, record: bool = False, params=None):
-    """One episode for ``env.cfg.max_steps`` steps (finished steps masked).
+@flax.struct.dataclass
+class _Slot:
+    state: object  # brax State
+    pstate: object  # policy state
+    idx: jax.Array  # int32 local episode index
+    active: jax.Array  # bool
+    redraws: jax.Array  # int32 redraws this episode needed
+    rec: object  # trajectory buffers (record) or None
 
-    Returns a dict of per-episode results (success, collided, geodesic_m, path_m, steps,
-    psc_steps, min_human_m, bumps, ok) and, with ``record``, the trajectory: robot [T+1, 3],
-    humans [T+1, N, 3], actions [T].
-    """
-    state = env.reset(key)
-    sim0 = state.pipeline_state
-    p0 = policy.init(params, state.obs, sim0)
 
-    def body(carry, _):
-        st, ps = carry
-        sim = st.pipeline_state
-        ps, a = policy.act(params, ps, st.obs, sim)
-        a = jnp.where(sim.done, 0, a)
-        st2 = env.step(st, a)
-        out = None
-        if record:
-            s2 = st2.pipeline_state
-            out = (s2.pose, jnp.concatenate([s2.humans.xy, s2.humans.heading[:, None]], -1),
-                   jnp.where(sim.done, -1, a))
-        return (st2, ps), out
+@flax.struct.dataclass
+class _Carry:
+    slots: _Slot
+    out: dict  # per-episode results [E_loc, ...]
+    next: jax.Array  # int32 [1] next local episode to start
+    done: jax.Array  # int32 [1] finished episodes
+    t: jax.Array  # int32 [1] steps taken by this device
 
-    (state, _), traj = jax.lax.scan(body, (state, p0), None, length=env.cfg.max_steps)
-    sim = state.pipeline_state
+
+def _reset(env, key):
+    """Reset with redraws: attempt 0 uses ``key`` itself, attempt a > 0 ``fold_in(key, a)``."""
+    st = env.reset(key)
+
+    def cond(c):
+        a, st = c
+        return (~st.pipeline_state.ep.ok) & (a < MAX_REDRAWS)
+
+    def body(c):
+        a, _ = c
+        return a + 1, env.reset(jax.random.fold_in(key, a + 1))
+
+    a, st = jax.lax.while_loop(cond, body, (jnp.int32(0), st))
+    return st, a
+
+
+def _hxyh(sim):
+    return jnp.concatenate([sim.humans.xy, sim.humans.heading[:, None]], -1)
+
+
+def _result(env, sim, redraws, rec):
     res = {"success": env.success(sim), "collided": sim.collided, "geodesic_m": sim.ep.geodesic_m,
            "path_m": sim.path_m, "steps": sim.t, "psc_steps": sim.psc_steps,
            "has_humans": jnp.any(sim.ep.human_valid), "min_human_m": sim.min_human_m,
-           "bumps": sim.bumps, "ok": sim.ep.ok}
-    if record:
-        h0 = jnp.concatenate([sim0.humans.xy, sim0.humans.heading[:, None]], -1)
-        res["robot"] = jnp.concatenate([sim0.pose[None], traj[0]], 0)
-        res["humans"] = jnp.concatenate([h0[None], traj[1]], 0)
-        res["actions"] = traj[2]
-        res["start"] = sim0.ep.start
-        res["goal"] = sim0.ep.goal
-        res["human_valid"] = sim0.ep.human_valid
-        res["occupancy"] = sim0.ep.heights > 0
+           "bumps": sim.bumps, "ok": sim.ep.ok, "redraws": redraws}
+    if rec is not None:
+        res.update(rec)
+        res["start"] = sim.ep.start
+        res["goal"] = sim.ep.goal
+        res["human_valid"] = sim.ep.human_valid
+        res["occupancy"] = sim.ep.heights > 0
     return res
 
 
+def _device_program(env, policy, record: bool, n_slots: int):
+    """(init, segment) for one device's block of episodes."""
+    T = env.cfg.max_steps
+
+    def new_slot(params, key, idx, active):
+        st, redraws = _reset(env, key)
+        ps = policy.init(params, st.obs, st.pipeline_state)
+        rec = None
+        if record:
+            sim = st.pipeline_state
+            N = sim.humans.xy.shape[0]
+            rec = {"robot": jnp.zeros((T + 1, 3), jnp.float32).at[0].set(sim.pose),
+                   "humans": jnp.zeros((T + 1, N, 3), jnp.float32).at[0].set(_hxyh(sim)),
+                   "actions": jnp.full((T,), -1, jnp.int32)}
+        return _Slot(state=st, pstate=ps, idx=jnp.int32(idx), active=jnp.bool_(active),
+                     redraws=redraws, rec=rec)
+
+    def step_slot(params, s: _Slot) -> _Slot:
+        st = s.state
+        sim = st.pipeline_state
+        ps, a = policy.act(params, s.pstate, st.obs, sim)
+        st2 = env.step(st, a)
+        rec = s.rec
+        if record:
+            s2 = st2.pipeline_state
+            rec = {"robot": rec["robot"].at[sim.t + 1].set(s2.pose),
+                   "humans": rec["humans"].at[sim.t + 1].set(_hxyh(s2)),
+                   "actions": rec["actions"].at[sim.t].set(a)}
+        return s.replace(state=st2, pstate=ps, rec=rec)
+
+    def init(keys, n_valid, params):
+        E = keys.shape[0]
+        proto = jax.eval_shape(lambda: new_slot(params, keys[0], 0, False))
+        empty = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), proto)
+
+        def one(_, i):
+            s = jax.lax.cond(i < n_valid, lambda: new_slot(params, keys[jnp.minimum(i, E - 1)], i, True),
+                             lambda: empty)
+            return None, s
+
+        _, slots = jax.lax.scan(one, None, jnp.arange(n_slots, dtype=jnp.int32))
+        res = jax.eval_shape(lambda s: _result(env, s.state.pipeline_state, s.redraws, s.rec), proto)
+        out = jax.tree_util.tree_map(lambda x: jnp.zeros((E,) + x.shape, x.dtype), res)
+        z = jnp.zeros((1,), jnp.int32)
+        return _Carry(slots=slots, out=out, next=jnp.minimum(n_slots, n_valid).astype(jnp.int32).reshape(1),
+                      done=z, t=z)
+
+    def segment(carry: _Carry, keys, n_valid, params, n_steps):
+        E = keys.shape[0]
+
+        def one_slot(nxt, s: _Slot):
+            s = jax.lax.cond(s.active, lambda: step_slot(params, s), lambda: s)
+            fin = s.active & s.state.pipeline_state.done
+            res = _result(env, s.state.pipeline_state, s.redraws, s.rec)
+            take = fin & (nxt < n_valid)
+            s2 = jax.lax.cond(take, lambda: new_slot(params, keys[jnp.minimum(nxt, E - 1)], nxt, True),
+                              lambda: s.replace(active=s.active & ~fin))
+            return nxt + take.astype(jnp.int32), (s2, res, jnp.where(fin, s.idx, E))
+
+        def body(c: _Carry):
+            nxt, (slots, res, where) = jax.lax.scan(one_slot, c.next[0], c.slots)
+            out = jax.tree_util.tree_map(lambda o, r: o.at[where].set(r, mode="drop"), c.out, res)
+            n_fin = jnp.sum(where < E).astype(jnp.int32)
+            return _Carry(slots=slots, out=out, next=nxt.reshape(1), done=c.done + n_fin, t=c.t + 1)
+
+        t_end = carry.t[0] + n_steps
+        return jax.lax.while_loop(lambda c: (c.t[0] < t_end) & jnp.any(c.slots.active), body, carry)
+
+    return init, segment
+
+
 @functools.lru_cache(maxsize=16)
-def _compiled(env, init, act, record: bool, n_dev: int):
+def _compiled(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int):
     from envs.baselines import Policy
 
-    pol = Policy(init, act)
-    fn = jax.vmap(lambda k, p: rollout(env, pol, k, record, p), in_axes=(0, None))
+    init, segment = _device_program(env, Policy(init_fn, act_fn), record, n_slots)
+    init_d = lambda k, n, p: init(k, n[0], p)  # noqa: E731
+    seg_d = lambda c, k, n, p, s: segment(c, k, n[0], p, s)  # noqa: E731
     if n_dev == 1:
-        return jax.jit(fn)
-    mesh = Mesh(np.array(jax.devices()[:n_dev]), ("b",))
-    return jax.jit(jax.shard_map(fn, mesh=mesh, in_specs=(PartitionSpec("b"), PartitionSpec()),
-                                 out_specs=PartitionSpec("b"), check_vma=False))
+        return jax.jit(init_d), jax.jit(seg_d, donate_argnums=0)
+    mesh = Mesh(np.array(jax.devices()[:n_dev]), ("d",))
+    B, R = PartitionSpec("d"), PartitionSpec()
+    init_s = jax.shard_map(init_d, mesh=mesh, in_specs=(B, B, R), out_specs=B, check_vma=False)
+    seg_s = jax.shard_map(seg_d, mesh=mesh, in_specs=(B, B, B, R, R), out_specs=B, check_vma=False)
+    return jax.jit(init_s), jax.jit(seg_s, donate_argnums=0)
 
 
-def rollout_batch(env, policy, keys, record: bool = False):
-    """Run len(keys) episodes in lockstep, sharded over the host devices; numpy results.
+def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devices: int | None = None,
+                 segment_steps: int = 25, on_progress=None):
+    """Run episode ``i`` from ``keys[i]`` for every i; numpy per-episode results.
 
-    The compiled rollout is cached per (env, policy code, record); ``policy.params`` is a
-    traced argument, so new hyperparameters reuse it."""
-    n_dev = len(jax.devices())
-    b = keys.shape[0]
-    if b % n_dev:
-        n_dev = 1
-    out = _compiled(env, policy.init, policy.act, record, n_dev)(keys, policy.params)
-    out = jax.tree_util.tree_map(np.asarray, out)
+    Args:
+      env: SocialNavEnv. policy: ``envs.baselines.Policy`` (its ``params`` are traced).
+      keys: PRNG keys [E, 2]. slots: episodes in flight (split over the devices).
+      record: also return trajectories robot [E, T+1, 3], humans [E, T+1, N, 3], actions [E, T]
+        (-1 after the end), start, goal, human_valid, occupancy.
+      devices: JAX devices to split the episodes over (default all, fewer when E is smaller).
+      on_progress: called with the number of finished episodes after each segment.
+
+    Returns a dict of arrays [E, ...] (success, collided, geodesic_m, path_m, steps, psc_steps,
+    has_humans, min_human_m, bumps, ok, redraws) plus ``metrics`` (``episode_metrics``).
+    """
+    keys = jnp.asarray(keys)
+    E = int(keys.shape[0])
+    n_dev = max(1, min(devices or len(jax.devices()), len(jax.devices()), E))
+    e_loc = -(-E // n_dev)
+    s_loc = max(1, min(-(-slots // n_dev), e_loc))
+    pad = e_loc * n_dev - E
+    if pad:
+        keys = jnp.concatenate([keys, jnp.broadcast_to(keys[:1], (pad,) + keys.shape[1:])])
+    n_valid = np.clip(E - e_loc * np.arange(n_dev), 0, e_loc).astype(np.int32)
+    init, segment = _compiled(env, policy.init, policy.act, record, s_loc, n_dev)
+    carry = init(keys, n_valid, policy.params)
+    while True:
+        carry = segment(carry, keys, n_valid, policy.params, jnp.int32(segment_steps))
+        done = int(np.sum(np.asarray(carry.done)))
+        if on_progress is not None:
+            on_progress(done)
+        if done >= E:
+            break
+    out = jax.tree_util.tree_map(lambda x: np.asarray(x)[:E] if x.shape[0] == e_loc * n_dev else np.asarray(x),
+                                 carry.out)
     out["metrics"] = {k: np.asarray(v) for k, v in episode_metrics(
         out["success"], out["collided"], out["geodesic_m"], out["path_m"], out["steps"],
         out["psc_steps"], out["has_humans"], out["min_human_m"], out["bumps"]).items()}
     return out
+
+
+def rollout_batch(env, policy, keys, record: bool = False, slots: int | None = None):
+    """All episodes of ``keys`` (see ``run_episodes``; by default every episode has a slot)."""
+    return run_episodes(env, policy, keys, slots=slots or int(np.shape(keys)[0]), record=record)

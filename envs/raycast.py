@@ -79,7 +79,13 @@ def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
     ty = ((by[:, None] + sy[:, None] * k[None, :]) - gy) * res / safe_dy[:, None]
     tx = jnp.where(tx > 0, tx, jnp.inf)
     ty = jnp.where(ty > 0, ty, jnp.inf)
-    t = jnp.sort(jnp.concatenate([tx, ty], axis=1), axis=1)[:, :n_cross]  # [w, K]
+    # tx and ty are each sorted, so merge them instead of sorting (a sort of [w, 2K] was most
+    # of the cost): each entry's place is its own index plus its rank in the other list.
+    pos_x = k.astype(jnp.int32)[None] + jax.vmap(lambda a, v: jnp.searchsorted(a, v, side="left"))(ty, tx)
+    pos_y = k.astype(jnp.int32)[None] + jax.vmap(lambda a, v: jnp.searchsorted(a, v, side="right"))(tx, ty)
+    rows = jnp.arange(tx.shape[0])[:, None]
+    t = jnp.zeros((tx.shape[0], 2 * n_cross), tx.dtype).at[rows, pos_x].set(tx).at[rows, pos_y].set(ty)
+    t = t[:, :n_cross]  # [w, K]
     # the cell entered at t_k: probe just past the crossing
     probe = t + 1e-4 * res
     px = x0 + probe * dx[:, None]

@@ -43,9 +43,11 @@ class CameraConfig:
 
 @dataclasses.dataclass(frozen=True)
 class RobotConfig:
+    """Defaults: SocialNav-Map's own evaluation (lin_speed 25, ang_speed 30 at 120 Hz)."""
+
     radius_m: float = 0.25
-    forward_m: float = 0.25
-    turn_deg: float = 15.0
+    forward_m: float = 0.208
+    turn_deg: float = 14.3
 
     def __post_init__(self):
         _check("robot.radius_m", self.radius_m, 0.05, 1.0)
@@ -53,18 +55,31 @@ class RobotConfig:
         _check("robot.turn_deg", self.turn_deg, 1.0, 90.0)
 
 
+ROUTES = ("stand", "loop")
+
+
 @dataclasses.dataclass(frozen=True)
 class HumanConfig:
+    """Humans. Defaults: SocialNav-Map's evaluation (Falcon's humans, Habitat 3.0): a step of
+    0.0833 m x U(0.8, 1.2) (lin_speed 10 at 120 Hz), start -> waypoint 1 -> waypoint 2 with a
+    one-step pause at each, then standing for the rest of the episode; the body turns in place
+    at 4.77 deg per step while its heading is more than 0.1 rad off the path, then walks."""
+
     max_humans: int = 6  # slots; the count per episode scales with free area within [min, max]
     min_humans: int = 2
     fixed_count: int = -1  # >= 0 overrides the area rule (0 = no humans)
     radius_m: float = 0.3
     height_m: float = 1.7
-    speed_lo: float = 0.8  # speed factor range, times the robot's forward step
+    step_m: float = 0.0833  # base step (m); each human walks step_m x U(speed_lo, speed_hi)
+    speed_lo: float = 0.8
     speed_hi: float = 1.2
-    waypoints: int = 3  # route: waypoint 0 -> 1 -> ... -> K-1 -> 0 ...
-    stand_max_steps: int = 12  # standing time at a waypoint, uniform in [0, this]
-    area_per_human_m2: float = 35.0  # calibrated: A* then collides in about half the episodes
+    waypoints: int = 3  # route points including the start: start -> 1 -> ... -> K-1
+    route: str = "stand"  # "stand": stand still after the last waypoint; "loop": back to the start, forever
+    stand_min_steps: int = 1  # pause at a waypoint, uniform in [min, max] steps
+    stand_max_steps: int = 1
+    turn_deg: float = 4.77  # body turn per step while the heading error exceeds turn_tol_rad; 0 = instant
+    turn_tol_rad: float = 0.1
+    area_per_human_m2: float = 35.0  # calibrated per preset: A* collides in 40-60% of episodes
     on_path_prob: float = 0.3  # chance a waypoint is drawn near the robot's shortest path
     react_to_robot: bool = False  # if True a human waits while the robot is close ahead
     route_res_m: float = 0.10  # grid of the humans' route fields
@@ -75,10 +90,16 @@ class HumanConfig:
         _check("humans.fixed_count", self.fixed_count, -1, self.max_humans)
         _check("humans.radius_m", self.radius_m, 0.05, 1.0)
         _check("humans.height_m", self.height_m, 0.5, 2.5)
+        _check("humans.step_m", self.step_m, 0.0, 1.0)
         _check("humans.speed_lo", self.speed_lo, 0.0, 3.0)
         _check("humans.speed_hi", self.speed_hi, self.speed_lo, 3.0)
         _check("humans.waypoints", self.waypoints, 2, 8)
-        _check("humans.stand_max_steps", self.stand_max_steps, 0, 200)
+        if self.route not in ROUTES:
+            raise ValueError(f"humans.route must be one of {list(ROUTES)}; got {self.route!r}")
+        _check("humans.stand_min_steps", self.stand_min_steps, 0, 200)
+        _check("humans.stand_max_steps", self.stand_max_steps, self.stand_min_steps, 200)
+        _check("humans.turn_deg", self.turn_deg, 0.0, 180.0)
+        _check("humans.turn_tol_rad", self.turn_tol_rad, 0.0, 3.2)
         _check("humans.area_per_human_m2", self.area_per_human_m2, 1.0, 1000.0)
         _check("humans.on_path_prob", self.on_path_prob, 0.0, 1.0)
         _check("humans.route_res_m", self.route_res_m, 0.05, 0.5)
@@ -138,3 +159,33 @@ def scenario_config(name: str, **scene_overrides) -> SceneConfig:
     kw = dict(SCENARIOS[name])
     kw.update(scene_overrides)
     return SceneConfig(scenario=name, **kw)
+
+
+# Benchmark presets: the kinematics of each come from its source (shared notes, "Kinematics
+# of the published evaluations"); only the human density and the share of waypoints near the
+# robot's path are calibrated (the human-blind A* collides in 40-60% of episodes).
+PRESETS = {
+    # SocialNav-Map's own evaluation: robot 0.208 m / 14.3 deg, humans 0.0833 m x U(0.8, 1.2)
+    "socialnav_map": {"robot": {}, "humans": {}},
+    # Falcon's current baseline configs: the same, with 4.77 deg turns (ang_speed 10)
+    "falcon": {"robot": {"turn_deg": 4.77}, "humans": {}},
+    # Falcon's 2024 configs (the regime the paper's text describes): robot 0.0833 m / 4.77 deg
+    "falcon2024": {"robot": {"forward_m": 0.0833, "turn_deg": 4.77}, "humans": {}},
+    # snmap 0.1's default, kept so that earlier results stay reproducible: robot 0.25 m / 15 deg,
+    # humans 0.25 m x U(0.8, 1.2) looping over 3 waypoints with 0-12 steps standing, instant turns
+    "fast_crowd": {"robot": {"forward_m": 0.25, "turn_deg": 15.0},
+                   "humans": {"step_m": 0.25, "route": "loop", "stand_min_steps": 0, "stand_max_steps": 12,
+                              "turn_deg": 0.0}},
+}
+DEFAULT_PRESET = "socialnav_map"
+
+
+def preset(name: str = DEFAULT_PRESET, scenario: str = "apartments", **env_overrides) -> EnvConfig:
+    """The EnvConfig of a named benchmark preset on a scenario (``PRESETS`` lists the names)."""
+    if name not in PRESETS:
+        raise ValueError(f"--preset must be one of {sorted(PRESETS)}; got {name!r}")
+    p = PRESETS[name]
+    kw = dict(scene=scenario_config(scenario), robot=RobotConfig(**p["robot"]),
+              humans=HumanConfig(**p["humans"]))
+    kw.update(env_overrides)
+    return EnvConfig(**kw)

@@ -119,7 +119,7 @@ def sample_episode(key, heights, cfg_env, res: float):
     fields = jax.vmap(jax.vmap(lambda sm: distance_field(cw, sm)))(srcs)  # [N, K, h, w]
     wp = cpos[cells[..., 0], cells[..., 1]]  # [N, K, 2]
     ks = jax.random.split(jax.random.fold_in(k_h, 1), 1)[0]
-    speed = jax.random.uniform(ks, (N,), minval=hc.speed_lo, maxval=hc.speed_hi) * rc.forward_m
+    speed = jax.random.uniform(ks, (N,), minval=hc.speed_lo, maxval=hc.speed_hi) * hc.step_m
     ok = found & jnp.all(hok | ~valid)
     return Episode(heights=heights, clear_m=clear, goal_field=goal_field, start=start, goal=goal,
                    geodesic_m=geodesic_m, human_valid=valid, human_speed=speed, human_wp=wp,

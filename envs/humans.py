@@ -1,4 +1,4 @@
-"""Human motion: descend per-waypoint route fields, stand at waypoints, keep apart.
+"""Human motion: descend per-waypoint route fields, turn the body, stand at waypoints, keep apart.
 
 Positions are in metres on the fine grid's frame; route fields live on a coarse grid of
 ``f`` fine cells (coarse cell (r, c) at (c f res, r f res)).
@@ -20,35 +20,61 @@ _SUB = 3  # sub-steps per step: each moves at most about one coarse cell
 @flax.struct.dataclass
 class HumanState:
     xy: jax.Array  # [N, 2] m
-    heading: jax.Array  # [N] rad
+    heading: jax.Array  # [N] rad, the body's yaw
     target: jax.Array  # int32[N] index of the waypoint walked to
     stand: jax.Array  # int32[N] steps left standing
     waited: jax.Array  # int32[N] consecutive steps blocked by others
+    finished: jax.Array  # bool[N] route done: stands still for the rest of the episode
 
 
 def init_humans(key, ep, cfg_env) -> HumanState:
+    hc = cfg_env.humans
     N = ep.human_valid.shape[0]
     xy = ep.human_wp[:, 0]
     d = ep.human_wp[:, 1] - xy
-    stand = jax.random.randint(key, (N,), 0, cfg_env.humans.stand_max_steps + 1)
+    stand = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     return HumanState(xy=xy, heading=jnp.arctan2(d[:, 1], d[:, 0]), target=jnp.ones(N, jnp.int32),
-                      stand=stand, waited=jnp.zeros(N, jnp.int32))
+                      stand=stand, waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool))
+
+
+def _wrap(a):
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def _cell_of(xy, cell_m, shape):
+    h, w = shape
+    c = jnp.clip(jnp.round(xy[0] / cell_m).astype(jnp.int32), 0, w - 1)
+    r = jnp.clip(jnp.round(xy[1] / cell_m).astype(jnp.int32), 0, h - 1)
+    return r, c
+
+
+def _neighbours(field, r, c):
+    h, w = field.shape
+    dr, dc = jnp.meshgrid(jnp.arange(-1, 2), jnp.arange(-1, 2), indexing="ij")
+    rr, cc = jnp.clip(r + dr, 0, h - 1).ravel(), jnp.clip(c + dc, 0, w - 1).ravel()
+    k = jnp.argmin(field[rr, cc])
+    return rr[k], cc[k]
 
 
 def _descend(field, xy, step, cell_m):
     """Move xy toward the lowest of the 3x3 coarse cells around it, by at most ``step`` m."""
-    h, w = field.shape
-    c = jnp.clip(jnp.round(xy[0] / cell_m).astype(jnp.int32), 0, w - 1)
-    r = jnp.clip(jnp.round(xy[1] / cell_m).astype(jnp.int32), 0, h - 1)
-    dr, dc = jnp.meshgrid(jnp.arange(-1, 2), jnp.arange(-1, 2), indexing="ij")
-    rr, cc = jnp.clip(r + dr, 0, h - 1).ravel(), jnp.clip(c + dc, 0, w - 1).ravel()
-    vals = field[rr, cc]
-    k = jnp.argmin(vals)
-    target = jnp.array([cc[k], rr[k]], jnp.float32) * cell_m
+    r, c = _cell_of(xy, cell_m, field.shape)
+    rk, ck = _neighbours(field, r, c)
+    target = jnp.array([ck, rk], jnp.float32) * cell_m
     d = target - xy
     dist = jnp.linalg.norm(d)
     new = jnp.where(dist <= step, target, xy + d / jnp.maximum(dist, 1e-9) * step)
     return new, target, field[r, c]
+
+
+def _path_heading(field, xy, heading, cell_m, n: int = 5):
+    """Heading toward the point n coarse cells down the route (the path's direction, smoothed
+    over the grid's 45-degree steps); the current heading where that point is here."""
+    r, c = _cell_of(xy, cell_m, field.shape)
+    for _ in range(n):
+        r, c = _neighbours(field, r, c)
+    d = jnp.array([c, r], jnp.float32) * cell_m - xy
+    return jnp.where(jnp.linalg.norm(d) > 1e-3, jnp.arctan2(d[1], d[0]), heading)
 
 
 def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) -> HumanState:
@@ -67,34 +93,59 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
             ok = disk_clear(ep.clear_m, res, cand, hc.radius_m)
             # between two walkable coarse centres the conservative test can fail: snap instead
             xy = jnp.where(ok, cand, jnp.where(jnp.linalg.norm(target - xy) <= 1.5 * sub, target, xy))
-        return xy
+        return xy, _path_heading(field, hs.xy[i], hs.heading[i], cell_m)
 
-    prop = jax.vmap(move_one)(jnp.arange(N))
-    moving = (hs.stand <= 0) & valid
-    # keep apart: no move that brings a human within 2 r + 5 cm of another, or that walks into
-    # someone close ahead
-    dvec = prop[:, None, :] - hs.xy[None, :, :]
-    dist_new = jnp.linalg.norm(dvec, axis=-1)
-    others = valid[None, :] & ~jnp.eye(N, dtype=bool)
+    prop, want = jax.vmap(move_one)(jnp.arange(N))
+    moving = (hs.stand <= 0) & valid & ~hs.finished
+    if hc.turn_deg > 0:
+        # body yaw: turn in place toward the path while it is more than turn_tol off, then walk
+        err = _wrap(want - hs.heading)
+        aligned = jnp.abs(err) <= hc.turn_tol_rad
+        turn = jnp.deg2rad(hc.turn_deg)
+        walk = moving & aligned
+    else:
+        walk = moving
     motion = prop - hs.xy
-    rel = hs.xy[None, :, :] - hs.xy[:, None, :]  # j relative to i
-    ahead = (jnp.einsum("id,ijd->ij", motion, rel) > 0) & (jnp.linalg.norm(rel, axis=-1) < 0.8)
-    blocked = jnp.any(others & ((dist_new < 2 * hc.radius_m + 0.05) | ahead), axis=1)
+    # Keep apart, one human after the other against the others' positions as already decided
+    # this step (so two bodies never come within 2 r + 5 cm): no move into that distance of
+    # anyone, nor toward someone close ahead.
     if hc.react_to_robot:
         rrel = robot_xy[None, :] - hs.xy
-        blocked = blocked | ((jnp.einsum("id,id->i", motion, rrel) > 0) & (jnp.linalg.norm(rrel, axis=-1) < 1.0))
-    go = moving & ~blocked
-    xy = jnp.where(go[:, None], prop, hs.xy)
-    mv = xy - hs.xy
-    heading = jnp.where(jnp.linalg.norm(mv, axis=-1) > 1e-6, jnp.arctan2(mv[:, 1], mv[:, 0]), hs.heading)
+        near_robot = (jnp.einsum("id,id->i", motion, rrel) > 0) & (jnp.linalg.norm(rrel, axis=-1) < 1.0)
+    else:
+        near_robot = jnp.zeros(N, bool)
+    idx = jnp.arange(N)
+
+    def settle(i, carry):
+        xy, blocked = carry
+        others = valid & (idx != i)
+        d_new = jnp.linalg.norm(prop[i][None] - xy, axis=-1)
+        rel = xy - hs.xy[i][None]
+        ahead = (rel @ motion[i] > 0) & (jnp.linalg.norm(rel, axis=-1) < 0.8)
+        b = jnp.any(others & ((d_new < 2 * hc.radius_m + 0.05) | ahead)) | near_robot[i]
+        xy = xy.at[i].set(jnp.where(walk[i] & ~b, prop[i], xy[i]))
+        return xy, blocked.at[i].set(b)
+
+    xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
+    if hc.turn_deg > 0:
+        heading = jnp.where(moving, _wrap(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
+    else:
+        mv = xy - hs.xy
+        heading = jnp.where(jnp.linalg.norm(mv, axis=-1) > 1e-6, jnp.arctan2(mv[:, 1], mv[:, 0]), hs.heading)
     # arrival: within 0.15 m of the target waypoint -> stand, then walk to the next one
-    tgt_xy = ep.human_wp[jnp.arange(N), hs.target]
+    tgt_xy = ep.human_wp[idx, hs.target]
     arrived = jnp.linalg.norm(xy - tgt_xy, axis=-1) < 0.15
-    waited = jnp.where(moving & blocked, hs.waited + 1, 0)
+    waited = jnp.where(walk & blocked, hs.waited + 1, 0)
     reroute = waited > 10  # a stand-off: give up this waypoint
-    nxt = arrived | reroute
-    target = jnp.where(nxt, (hs.target + 1) % K, hs.target)
-    stand_new = jax.random.randint(key, (N,), 0, hc.stand_max_steps + 1)
+    nxt = (arrived | reroute) & moving
+    last = hs.target == K - 1
+    if hc.route == "loop":
+        target = jnp.where(nxt, (hs.target + 1) % K, hs.target)
+        finished = hs.finished
+    else:  # after the last waypoint: stand for the rest of the episode
+        target = jnp.where(nxt & ~last, hs.target + 1, hs.target)
+        finished = hs.finished | (nxt & last)
+    stand_new = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     stand = jnp.where(arrived & moving, stand_new, jnp.maximum(hs.stand - 1, 0))
     return HumanState(xy=xy, heading=heading, target=target, stand=stand,
-                      waited=jnp.where(reroute, 0, waited))
+                      waited=jnp.where(reroute, 0, waited), finished=finished)

@@ -32,8 +32,7 @@ def method_registry():
 def _policy_static(env):
     from sncore.config import PolicyConfig
 
-    return PolicyConfig.for_camera(env.cfg.camera, resolution_m=env.res,
-                                   max_humans=env.cfg.humans.max_humans)
+    return PolicyConfig.for_env(env.cfg)
 
 
 def build_env(args):

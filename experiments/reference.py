@@ -239,7 +239,7 @@ class ReferencePolicy:
         self.lost = 0 if good else self.lost + 1
         if not good:
             self.marks[:] = False
-            action = STOP if self.lost > c.lost_steps else LEFT
+            action = STOP if self.lost > c.give_up_steps else LEFT
         elif dist_goal <= c.stop_m:
             action = STOP
         else:

@@ -21,7 +21,7 @@ def _check(name, value, lo, hi):
 class PolicyConfig:
     """Static configuration (shapes, camera). Metres, cells and degrees as named."""
 
-    map_cells: int = 512  # global map edge (cells); 25.6 m at 5 cm so any 12.8 m scene fits around the start
+    map_cells: int = 512  # global map edge (cells); ``for_env`` sizes it from the scene (``map_cells_for``)
     resolution_m: float = 0.05
     window_cells: int = 192  # local planning window edge (9.6 m): smaller than the scene; 128 left detours out (no-human SR 94.1 vs 96.1%)
     history: int = 10  # positions kept per human for the history predictor
@@ -42,10 +42,11 @@ class PolicyConfig:
     ring_inner_cells: float = 4.0  # short-term goal ring
     ring_outer_cells: float = 5.0
     stop_m: float = 0.18  # stop when this close to the goal (success needs 0.2 m)
-    lost_steps: int = 24  # steps without a path (turning to look) before giving up with stop
+    lost_steps: int = 0  # steps without a path (turning to look) before giving up with stop; 0 = one full turn
+    robot_turn_deg: float = 14.3  # the robot's turn step (from the environment): sets a full turn's steps
 
     def __post_init__(self):
-        _check("map_cells", self.map_cells, 32, 2048)
+        _check("map_cells", self.map_cells, 32, MAX_MAP_CELLS)
         _check("resolution_m", self.resolution_m, 0.01, 0.5)
         _check("window_cells", self.window_cells, 16, self.map_cells)
         _check("history", self.history, 2, 100)
@@ -57,10 +58,29 @@ class PolicyConfig:
         _check("z_min_m", self.z_min_m, 0.0, 3.0)
         _check("ring_inner_cells", self.ring_inner_cells, 1.0, self.ring_outer_cells)
         _check("ring_outer_cells", self.ring_outer_cells, self.ring_inner_cells, self.window_cells / 2 - 1)
+        _check("lost_steps", self.lost_steps, 0, 10000)
+        _check("robot_turn_deg", self.robot_turn_deg, 1.0, 90.0)
+
+    @property
+    def give_up_steps(self) -> int:
+        """Steps without a path before stopping: ``lost_steps``, or a full turn's worth."""
+        return self.lost_steps if self.lost_steps > 0 else int(math.ceil(360.0 / self.robot_turn_deg))
 
     @property
     def focal_px(self) -> float:
         return 0.5 * self.cam_width / math.tan(math.radians(self.cam_hfov_deg) / 2)
+
+    @staticmethod
+    def for_env(env_cfg, **kw) -> "PolicyConfig":
+        """A PolicyConfig for an ``envs.config.EnvConfig``: its camera, resolution, humans, the
+        robot's turn step, and a global map large enough for any start in the scene."""
+        res = env_cfg.scene.resolution_m
+        kw.setdefault("window_cells", 192)
+        base = dict(resolution_m=res, max_humans=env_cfg.humans.max_humans,
+                    robot_turn_deg=env_cfg.robot.turn_deg,
+                    map_cells=map_cells_for(env_cfg.scene.size_m, res, kw["window_cells"]))
+        base.update(kw)
+        return PolicyConfig.for_camera(env_cfg.camera, **base)
 
     @staticmethod
     def for_camera(cam, **kw) -> "PolicyConfig":
@@ -68,6 +88,21 @@ class PolicyConfig:
         return PolicyConfig(cam_width=cam.width, cam_height=cam.height, cam_hfov_deg=cam.hfov_deg,
                             cam_height_m=cam.height_m, cam_tilt_deg=cam.tilt_deg,
                             depth_max_m=min(5.0, cam.max_depth_m), **kw)
+
+
+MAX_MAP_CELLS = 2048
+
+
+def map_cells_for(scene_m: float, res: float, window_cells: int = 192) -> int:
+    """Edge (cells, a multiple of 16) of a start-centred map that holds a square scene of edge
+    ``scene_m`` whatever the start and heading: the farthest scene point is a diagonal away."""
+    half = math.ceil(math.sqrt(2.0) * scene_m / res) + 2
+    m = max(2 * half, window_cells + 2)
+    m = 16 * math.ceil(m / 16)
+    if m > MAX_MAP_CELLS:
+        raise ValueError(f"scene size must be at most {MAX_MAP_CELLS * res / (2 * math.sqrt(2)) - 0.2:.1f} m "
+                         f"at {res} m per cell (the policy's map would need {m} > {MAX_MAP_CELLS} cells); got {scene_m:.2f} m")
+    return m
 
 
 @flax.struct.dataclass

@@ -168,7 +168,7 @@ def act(config: SNMConfig, st: PolicyState, obs):
     action = jnp.where(flip, st.last, action)
     ok = has_path | near
     lost = jnp.where(ok, 0, st.lost + 1)
-    give_up = lost > c.lost_steps
+    give_up = lost > c.give_up_steps
     action = jnp.where(ok, action, jnp.where(give_up, planner.STOP, planner.LEFT)).astype(jnp.int32)
     marks = jnp.where(ok, marks, False)
     new = st.replace(static=static, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -39,11 +40,25 @@ def depth_to_points(depth, pose, cfg):
     return jnp.stack([wx.ravel(), wy.ravel(), up.ravel()], -1), valid.ravel()
 
 
-def project_depth(depth, pose, start, cfg):
-    """Obstacle and floor hits of one depth image on the global map: (obst, floor) bool[M, M]."""
+def _reach_cells(cfg) -> int:
+    """Largest horizontal distance (cells) of a point within depth_max of the camera."""
+    f = cfg.focal_px
+    corner = math.hypot(cfg.cam_width / 2.0 / f, cfg.cam_height / 2.0 / f)
+    return int(math.ceil(cfg.depth_max_m * math.sqrt(1.0 + corner * corner) / cfg.resolution_m)) + 2
+
+
+def patch_cells(cfg) -> int:
+    """Edge of the square patch around the robot that holds every projected point."""
+    return min(cfg.map_cells, 2 * _reach_cells(cfg) + 4)
+
+
+def project_depth(depth, pose, start, cfg, origin=(0, 0), size=None):
+    """Obstacle and floor hits of one depth image: (obst, floor) bool[size, size] on the map
+    patch whose top-left cell is ``origin`` (row, col) (default: the whole global map)."""
     pts, valid = depth_to_points(depth, pose, cfg)
     cell = jnp.round(world_to_map(pts[:, :2], start, cfg)).astype(jnp.int32)
-    M = cfg.map_cells
+    M = cfg.map_cells if size is None else size
+    cell = cell - jnp.stack([origin[1], origin[0]])
     inside = valid & jnp.all((cell >= 0) & (cell < M), axis=-1)
     z_max = cfg.cam_height_m + cfg.z_max_extra_m
     is_obst = inside & (pts[:, 2] >= cfg.z_min_m) & (pts[:, 2] <= z_max)
@@ -57,6 +72,15 @@ def project_depth(depth, pose, start, cfg):
 
 def update_static_map(static, depth, pose, start, cfg):
     """Merge one frame into the static map bool[M, M]: add obstacles (element-wise max), and
-    clear cells seen as floor only, so humans seen in depth do not stay as obstacles."""
-    obst, floor = project_depth(depth, pose, start, cfg)
-    return (static | obst) & ~(floor & ~obst)
+    clear cells seen as floor only, so humans seen in depth do not stay as obstacles.
+
+    Only the patch around the robot that the camera can reach is touched (same result as
+    the whole map, at a cost independent of the map's size)."""
+    P = patch_cells(cfg)
+    agent = jnp.round(world_to_map(pose[:2], start, cfg)).astype(jnp.int32)
+    hi = cfg.map_cells - P
+    r0 = jnp.clip(agent[1] - P // 2, 0, hi)
+    c0 = jnp.clip(agent[0] - P // 2, 0, hi)
+    obst, floor = project_depth(depth, pose, start, cfg, (r0, c0), P)
+    old = jax.lax.dynamic_slice(static, (r0, c0), (P, P))
+    return jax.lax.dynamic_update_slice(static, (old | obst) & ~(floor & ~obst), (r0, c0))

@@ -91,7 +91,7 @@ def test_no_body_overlaps_a_wall_over_long_rollouts(random_rollouts, env):
         hum = exact_clearance(occ, env.res, hxy[i][:, hv])
         assert hum.min() >= env.cfg.humans.radius_m - 1e-5
     # and the humans do walk
-    assert np.abs(np.diff(hxy, axis=1)).max() > 0.1
+    assert np.linalg.norm(np.diff(hxy, axis=1), axis=-1).sum(axis=1).max() > 1.0
 
 
 def test_humans_keep_apart(random_rollouts, env):

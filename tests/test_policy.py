@@ -214,7 +214,7 @@ def test_actions_match_reference(door_env):
     for e in range(4):
         s = reset(jax.random.PRNGKey(100 + e))
         st = snm.init(cfg, s.obs)
-        ref = ReferencePolicy(PCFG)
+        ref = ReferencePolicy(PCFG, fmm_order=1)  # the same discretisation as sncore.eikonal
         ref.reset(jax.tree_util.tree_map(np.asarray, s.obs))
         for _ in range(env.cfg.max_steps):
             st, a, _ = act(cfg, st, s.obs)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import os
 import pathlib
 
 import numpy as np
@@ -36,26 +37,28 @@ def _policy_static(env):
 
 
 def build_env(args):
-    from envs.config import EnvConfig, HumanConfig, scenario_config
+    from envs.config import preset, scenario_config
     from envs.env import SocialNavEnv
     from envs.floorplan import load_map_file
 
+    cfg = preset(getattr(args, "preset", None) or "socialnav_map", scenario=args.scenario)
     heights = None
     if args.map:
         heights = load_map_file(args.map, args.map_resolution)
         scene = scenario_config(args.scenario, resolution_m=args.map_resolution,
                                 size_m=max(heights.shape) * args.map_resolution)
-    else:
-        scene = scenario_config(args.scenario)
+        cfg = dataclasses.replace(cfg, scene=scene)
     if args.humans is not None and not 0 <= args.humans <= 16:
         raise ValueError(f"--humans must be in [0, 16]; got {args.humans}")
-    hum = HumanConfig() if args.humans is None else HumanConfig(
-        fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
+    hum = cfg.humans
+    if args.humans is not None:
+        hum = dataclasses.replace(hum, fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
     if getattr(args, "humans_react", False):
         hum = dataclasses.replace(hum, react_to_robot=True)
-    cfg = EnvConfig(scene=scene, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
+    cfg = dataclasses.replace(cfg, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
     env = SocialNavEnv(cfg, heights=heights)
     if heights is not None:
+        _policy_static(env)  # the policy's map must hold the scene: a clear error otherwise
         _check_map_has_episodes(env)
     return env
 
@@ -72,28 +75,31 @@ def _check_map_has_episodes(env):
                          f"{env.cfg.scene.geodesic_max_m}] m")
 
 
-def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None):
-    """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics."""
+def episode_keys(seed: int, episodes: int):
+    """Episode i of a run with ``seed`` uses key fold_in(PRNGKey(seed), i): [E, 2]."""
     import jax
 
-    from envs.rollout import rollout_batch
+    return jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(np.arange(episodes))
+
+
+def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None):
+    """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics.
+
+    ``batch`` episodes are in flight at a time; a finished one hands its slot to the next.
+    Returns {method: (per-episode metrics, raw results)}."""
+    from envs.rollout import run_episodes
 
     reg = method_registry()
-    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(np.arange(episodes))
+    keys = episode_keys(seed, episodes)
     results = {}
     for name in methods:
         policy = reg[name](env, hyper)
-        chunks, recs = [], []
         with Progress(episodes, f"evaluate {name}") as bar:
-            for lo in range(0, episodes, batch):
-                out = rollout_batch(env, policy, keys[lo:lo + batch], record=save_dir is not None)
-                chunks.append(out)
-                bar.update(len(keys[lo:lo + batch]))
-        per = {k: np.concatenate([c["metrics"][k] for c in chunks]) for k in chunks[0]["metrics"]}
-        ok = np.concatenate([c["ok"] for c in chunks])
-        results[name] = (per, ok)
+            out = run_episodes(env, policy, keys, slots=batch, record=save_dir is not None,
+                               on_progress=bar.set)
+        results[name] = (out["metrics"], out)
         if save_dir is not None:
-            _save(save_dir / f"episodes-{name.replace('/', '_')}.npz", chunks, env)
+            _save(save_dir / f"episodes-{name.replace('/', '_')}.npz", [out], env)
     return results
 
 
@@ -105,6 +111,14 @@ def _save(path, chunks, env):
         geodesic_m=cat("geodesic_m"), robot=cat("robot"), humans=cat("humans"),
         human_valid=cat("human_valid"), steps=cat("steps"), actions=cat("actions"),
         success=cat("success"), human_collision=cat("collided"))
+
+
+def write_atomic(path, text: str):
+    """Write a file so that a killed run leaves the old file or the new one, never half."""
+    path = pathlib.Path(path)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
 
 
 def markdown_table(summary) -> str:
@@ -129,24 +143,25 @@ def run(args) -> int:
     from sncore.config import PolicyConfig, parse_set
 
     hyper = parse_set(args.set).validate(PolicyConfig())
+    env = build_env(args)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = build_env(args)
     res = evaluate(env, methods, args.episodes, args.seed, args.batch,
                    save_dir=out if args.save_episodes else None, hyper=hyper)
     summary = {m: aggregate({k: per[k] for k in METRICS + EXTRA}) for m, (per, _) in res.items()}
-    for m, (_, ok) in res.items():
-        summary[m]["valid_episode_fraction"] = float(ok.mean())
-    doc = {"episodes": args.episodes, "seeds": [args.seed],
+    for m, (_, raw) in res.items():
+        summary[m]["valid_episode_fraction"] = float(raw["ok"].mean())
+        summary[m]["redrawn_episodes"] = int((raw["redraws"] > 0).sum())
+    doc = {"episodes": args.episodes, "seeds": [args.seed], "preset": args.preset,
            "scenario": {"name": args.scenario, "map": args.map,
                         "config": dataclasses.asdict(env.cfg)},
            "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
                                for k, v in dataclasses.asdict(hyper).items()},
            "methods": summary}
-    (out / "results.json").write_text(json.dumps(doc, indent=2))
+    write_atomic(out / "results.json", json.dumps(doc, indent=2))
     table = markdown_table(summary)
-    (out / "results.md").write_text(table + "\n")
-    print(f"\n{args.episodes} episodes, scenario {args.scenario}, seed {args.seed} (x100)\n")
+    write_atomic(out / "results.md", table + "\n")
+    print(f"\n{args.episodes} episodes, preset {args.preset}, scenario {args.scenario}, seed {args.seed} (x100)\n")
     print(table)
     return 0
 
@@ -158,6 +173,8 @@ def add_parser(sub):
     p.add_argument("--episodes", type=int, default=256)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="runs/evaluate", help="output folder")
+    p.add_argument("--preset", default="socialnav_map",
+                   help="benchmark preset: socialnav_map, falcon, falcon2024 or fast_crowd (README: Presets)")
     p.add_argument("--scenario", default="apartments", help="apartments or buildings")
     p.add_argument("--map", default=None, help="floor plan file: PNG (dark = wall) or .npy bool (True = wall)")
     p.add_argument("--map-resolution", type=float, default=0.05, help="metres per cell of --map")
@@ -166,7 +183,7 @@ def add_parser(sub):
                    help="humans wait while the robot is close ahead (default: they ignore it, as in the paper)")
     p.add_argument("--humans-in-view", action="store_true",
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
-    p.add_argument("--batch", type=int, default=128, help="episodes stepped in lockstep per chunk")
+    p.add_argument("--batch", type=int, default=128, help="episodes in flight at once (a finished one hands its slot to the next)")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")

@@ -22,6 +22,11 @@ class Progress:
         self._draw(force=True)
         return self
 
+    def set(self, done: int):
+        """Set the count of finished items (for callers that know the total done so far)."""
+        self.done = min(self.total, int(done))
+        self._draw()
+
     def update(self, n: int = 1):
         self.done = min(self.total, self.done + n)
         self._draw()

@@ -1,0 +1,58 @@
+"""Human-density calibration of a preset: the human-blind A*'s SR / H_Coll / Final per seed.
+
+``python -m experiments.calibrate --preset P --area 35,25 --on-path 0.3 --episodes 512 --seeds 0,1,2``
+prints one JSON line per (area, on_path, seed). Only the density (free m^2 per human) and the
+share of waypoints drawn near the robot's path are varied; the kinematics stay the preset's.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import time
+
+
+def main(argv=None):
+    from experiments.cli import _use_both_cores
+
+    _use_both_cores()
+    p = argparse.ArgumentParser(prog="python -m experiments.calibrate")
+    p.add_argument("--preset", default="socialnav_map")
+    p.add_argument("--scenario", default="apartments")
+    p.add_argument("--area", default="35", help="comma-separated free m^2 per human")
+    p.add_argument("--on-path", default="0.3", help="comma-separated on-path waypoint probabilities")
+    p.add_argument("--episodes", type=int, default=512)
+    p.add_argument("--seeds", default="0,1,2")
+    p.add_argument("--method", default="astar")
+    a = p.parse_args(argv)
+
+    from envs.config import preset
+    from envs.env import SocialNavEnv
+    from envs.metrics import aggregate
+    from experiments.evaluate import episode_keys, method_registry
+    from envs.rollout import run_episodes
+
+    base = preset(a.preset, scenario=a.scenario)
+    for area in [float(x) for x in a.area.split(",")]:
+        for onp in [float(x) for x in a.on_path.split(",")]:
+            cfg = dataclasses.replace(base, humans=dataclasses.replace(base.humans, area_per_human_m2=area,
+                                                                        on_path_prob=onp))
+            env = SocialNavEnv(cfg)
+            pol = method_registry()[a.method](env)
+            for seed in [int(s) for s in a.seeds.split(",")]:
+                t = time.time()
+                out = run_episodes(env, pol, episode_keys(seed, a.episodes), slots=64)
+                agg = aggregate(out["metrics"])
+                row = {"preset": a.preset, "method": a.method, "area_per_human_m2": area, "on_path_prob": onp,
+                       "seed": seed, "episodes": a.episodes, "wall_s": round(time.time() - t, 1),
+                       "redrawn": int((out["redraws"] > 0).sum()),
+                       **{k: round(100 * agg[k]["mean"], 2) for k in ("SR", "SPL", "PSC", "H_Coll", "Final")},
+                       "steps": round(agg["steps"]["mean"], 1)}
+                print(json.dumps(row), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,227 @@
+"""Benchmark presets: kinematics from their sources, humans as the source walks them, episode
+redraws, the policy's map holding the scene, and the episode pool's determinism."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from envs.config import PRESETS, CameraConfig, HumanConfig, SceneConfig, preset
+from envs.env import FORWARD, LEFT, RIGHT, SocialNavEnv
+from envs.humans import HumanState, step_humans
+from envs.rollout import run_episodes
+from sncore.config import PolicyConfig
+from sncore.coords import world_to_map
+from sncore.eikonal import distance_field
+
+SOURCES = {  # (robot forward m, robot turn deg, human base step m) from the published configs
+    "socialnav_map": (0.208, 14.3, 0.0833),
+    "falcon": (0.208, 4.77, 0.0833),
+    "falcon2024": (0.0833, 4.77, 0.0833),
+    "fast_crowd": (0.25, 15.0, 0.25),
+}
+SMALL_SCENE = SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=3)
+CAM = CameraConfig(width=16, height=12)
+
+
+def small(name, **humans):
+    cfg = preset(name)
+    return dataclasses.replace(cfg, scene=SMALL_SCENE, camera=CAM, max_steps=300,
+                               humans=dataclasses.replace(cfg.humans, **humans))
+
+
+def test_unknown_preset_is_refused_with_the_names():
+    with pytest.raises(ValueError, match="--preset must be one of .*falcon2024.*socialnav_map"):
+        preset("habitat")
+    assert sorted(PRESETS) == sorted(SOURCES)
+
+
+@pytest.mark.parametrize("name", sorted(SOURCES))
+def test_robot_step_and_turn_match_the_source(name):
+    fwd, turn, hstep = SOURCES[name]
+    cfg = small(name, fixed_count=0, min_humans=0, max_humans=1)
+    assert math.isclose(cfg.humans.step_m, hstep)
+    env = SocialNavEnv(cfg, heights=np.zeros((128, 128), np.float32))
+    sim = jax.jit(env.reset)(jax.random.PRNGKey(0)).pipeline_state
+    sim = sim.replace(pose=jnp.array([3.2, 3.2, 0.3], jnp.float32))
+    step = jax.jit(env.sim_step)
+    moved = step(sim, jnp.int32(FORWARD))
+    np.testing.assert_allclose(np.asarray(moved.pose[:2]) - [3.2, 3.2], fwd * np.array([math.cos(0.3), math.sin(0.3)]),
+                               atol=1e-5)
+    assert float(moved.path_m) == pytest.approx(fwd, abs=1e-5)
+    left = step(sim, jnp.int32(LEFT))
+    right = step(sim, jnp.int32(RIGHT))
+    assert math.degrees(float(left.pose[2]) - 0.3) == pytest.approx(turn, abs=1e-3)
+    assert math.degrees(0.3 - float(right.pose[2])) == pytest.approx(turn, abs=1e-3)
+    # the policy and A* get the turn from the environment
+    assert PolicyConfig.for_env(cfg).robot_turn_deg == turn
+    assert PolicyConfig.for_env(cfg).give_up_steps == math.ceil(360 / turn)
+
+
+def _one_walker(env, start, goal, heading):
+    """An episode with one human walking from ``start`` to ``goal`` (m), the others off."""
+    ep = jax.jit(env.reset)(jax.random.PRNGKey(1)).pipeline_state.ep
+    f = env.f
+    cell = f * env.res
+    h, w = ep.human_fields.shape[-2:]
+    free = np.ones((h, w), bool)
+    fields = []
+    for p in (start, goal, goal):
+        src = np.zeros((h, w), bool)
+        src[int(round(p[1] / cell)), int(round(p[0] / cell))] = True
+        fields.append(np.asarray(distance_field(jnp.asarray(free), jnp.asarray(src))))
+    N = ep.human_valid.shape[0]
+    wp = np.zeros((N, 3, 2), np.float32)
+    wp[0] = [start, goal, goal]
+    flds = np.zeros(ep.human_fields.shape, np.float32)
+    flds[0] = np.stack(fields)
+    ep = ep.replace(human_valid=jnp.arange(N) == 0, human_wp=jnp.asarray(wp), human_fields=jnp.asarray(flds),
+                    human_speed=jnp.full((N,), 0.09, jnp.float32))
+    hs = HumanState(xy=jnp.asarray(wp[:, 0]), heading=jnp.full((N,), heading, jnp.float32),
+                    target=jnp.ones(N, jnp.int32), stand=jnp.zeros(N, jnp.int32),
+                    waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool))
+    return ep, hs
+
+
+def test_human_turns_in_place_then_walks_at_its_speed_then_stands():
+    env = SocialNavEnv(small("socialnav_map"), heights=np.zeros((128, 128), np.float32))
+    # facing away from its path (pi/2 off): it must turn at 4.77 deg/step before walking
+    ep, hs = _one_walker(env, (1.0, 3.2), (5.0, 3.2), math.pi / 2)
+    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.f))
+    xs, hd, fin = [], [], []
+    for i in range(120):
+        hs = step(jax.random.PRNGKey(i), hs)
+        xs.append(np.asarray(hs.xy[0]))
+        hd.append(float(hs.heading[0]))
+        fin.append(bool(hs.finished[0]))
+    xs = np.array(xs)
+    moves = np.linalg.norm(np.diff(np.vstack([[1.0, 3.2], xs]), axis=0), axis=1)
+    n_turn = math.ceil((math.pi / 2 - 0.1) / math.radians(4.77))
+    assert np.all(moves[:n_turn] < 1e-6), moves[:n_turn + 2]  # turning in place
+    assert hd[0] == pytest.approx(math.pi / 2 - math.radians(4.77), abs=1e-5)
+    walking = moves[(moves > 1e-6)]
+    assert abs(walking[:-1].mean() - 0.09) <= 0.05 * 0.09  # mean step within 5% of its speed
+    assert fin[-1]
+    first = fin.index(True)
+    assert np.abs(xs[first:] - xs[first]).max() == 0.0  # after the last waypoint it never moves
+    assert np.linalg.norm(xs[first] - [5.0, 3.2]) < 0.15
+
+
+@pytest.fixture(scope="module")
+def crowded_rollouts():
+    """8 episodes x 300 steps on the default preset with many humans, random robot actions."""
+    env = SocialNavEnv(small("socialnav_map", max_humans=6, min_humans=6, area_per_human_m2=4.0))
+
+    def one(key):
+        k0, k1 = jax.random.split(key)
+        st = env.reset(k0)
+
+        def body(st, k):
+            a = jax.random.choice(k, 4, p=jnp.array([0.0, 0.4, 0.3, 0.3]))
+            st = env.step(st, a)
+            s = st.pipeline_state
+            return st, (s.humans.xy, s.humans.finished, s.done)
+
+        _, tr = jax.lax.scan(body, st, jax.random.split(k1, 300))
+        return st.pipeline_state.ep.human_valid, tr
+
+    valid, (xy, fin, done) = jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(5), 8))
+    return env, np.asarray(valid), np.asarray(xy), np.asarray(fin), np.asarray(done)
+
+
+def test_no_two_humans_ever_overlap(crowded_rollouts):
+    env, valid, xy, _, done = crowded_rollouts
+    r = env.cfg.humans.radius_m
+    worst = np.inf
+    for e in range(xy.shape[0]):
+        p = xy[e][:, valid[e]]  # [T, n, 2]
+        d = np.linalg.norm(p[:, :, None] - p[:, None, :], axis=-1)
+        n = p.shape[1]
+        d[:, np.arange(n), np.arange(n)] = np.inf
+        worst = min(worst, d.min())
+    assert valid.sum() >= 8 * 5
+    assert worst >= 2 * r - 1e-5, worst
+
+
+def test_humans_stand_still_after_their_last_waypoint(crowded_rollouts):
+    _, valid, xy, fin, _ = crowded_rollouts
+    n_fin = 0
+    for e in range(xy.shape[0]):
+        for i in np.nonzero(valid[e])[0]:
+            if fin[e, :, i].any():
+                t = int(np.argmax(fin[e, :, i]))
+                assert np.abs(xy[e, t:, i] - xy[e, t, i]).max() == 0.0
+                n_fin += 1
+    assert n_fin >= 5  # the check ran on humans that finished their route
+
+
+def test_failed_episodes_are_redrawn_and_valid():
+    # a geodesic range that the 6.4 m scene often cannot offer: sampling fails now and then
+    cfg = dataclasses.replace(small("socialnav_map"), max_steps=2,
+                              scene=dataclasses.replace(SMALL_SCENE, geodesic_min_m=7.5, geodesic_max_m=8.0))
+    env = SocialNavEnv(cfg)
+    keys = jax.random.split(jax.random.PRNGKey(3), 16)
+    first_ok = np.asarray(jax.jit(jax.vmap(lambda k: env.reset(k).pipeline_state.ep.ok))(keys))
+    from envs.baselines import astar
+
+    out = run_episodes(env, astar(env.res), keys, slots=4)
+    assert (~first_ok).sum() >= 2  # the case is exercised
+    np.testing.assert_array_equal(out["redraws"] > 0, ~first_ok)
+    assert out["ok"].all()
+    g = out["geodesic_m"]
+    assert np.all((g >= 7.5 - 1e-4) & (g <= 8.0 + 1e-4)), g
+
+
+def test_buildings_episodes_fit_the_policy_map():
+    cfg = preset("socialnav_map", scenario="buildings")
+    env = SocialNavEnv(dataclasses.replace(cfg, camera=CAM))
+    pc = PolicyConfig.for_env(env.cfg)
+    S = env.cfg.scene.size_m
+    corners = jnp.array([[0.0, 0.0], [S, 0.0], [0.0, S], [S, S]])
+    starts, goals = jax.jit(jax.vmap(lambda k: (lambda e: (e.start, e.goal))(env.reset(k).pipeline_state.ep)))(
+        jax.random.split(jax.random.PRNGKey(0), 24))
+    for s, g in zip(np.asarray(starts), np.asarray(goals)):
+        pts = np.asarray(world_to_map(jnp.vstack([corners, g[None]]), jnp.asarray(s), pc))
+        # every point of the scene (so every robot position) and the goal lie in the map, with
+        # room for the planning window
+        assert pts.min() >= 0 and pts.max() <= pc.map_cells - 1, (s, pts)
+    assert pc.map_cells >= 2 * math.sqrt(2) * S / env.res
+
+
+@pytest.fixture(scope="module")
+def pool_env():
+    return SocialNavEnv(dataclasses.replace(small("socialnav_map", max_humans=3, min_humans=2,
+                                                  area_per_human_m2=8.0), max_steps=60))
+
+
+def test_pool_results_do_not_depend_on_slots_or_devices(pool_env):
+    from envs.baselines import astar
+
+    env = pool_env
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))
+    pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
+    runs = [run_episodes(env, pol, keys, slots=s, devices=d, record=True) for s, d in
+            [(10, 2), (3, 2), (1, 1), (4, 1)]]
+    ref = runs[0]
+    assert ref["steps"].min() < ref["steps"].max()  # episodes end at different steps
+    for r in runs[1:]:
+        for k in ("steps", "path_m", "success", "collided", "min_human_m", "robot", "humans", "actions"):
+            np.testing.assert_array_equal(r[k], ref[k], err_msg=k)
+    # and each equals a plain stepping of that episode alone
+    st = jax.jit(env.reset)(keys[4])
+    step = jax.jit(env.step)
+    init = jax.jit(lambda s: pol.init(None, s.obs, s.pipeline_state))
+    act = jax.jit(lambda f, s: pol.act(None, f, s.obs, s.pipeline_state))
+    f = init(st)
+    poses = [np.asarray(st.pipeline_state.pose)]
+    while not bool(st.pipeline_state.done):
+        f, a = act(f, st)
+        st = step(st, a)
+        poses.append(np.asarray(st.pipeline_state.pose))
+    n = int(st.pipeline_state.t)
+    assert n == ref["steps"][4]
+    np.testing.assert_array_equal(np.array(poses), ref["robot"][4, :n + 1])

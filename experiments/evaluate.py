@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import os
 import pathlib
 
@@ -138,6 +139,8 @@ def run(args) -> int:
         raise ValueError(f"--methods must list names from {sorted(reg)}; got {args.methods!r}")
     if not 1 <= args.episodes <= 1_000_000:
         raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
+    if args.paired_with and args.paired_with not in methods:
+        raise ValueError(f"--paired-with must be one of --methods {methods}; got {args.paired_with!r}")
     if not 1 <= args.batch <= 4096:
         raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
     from sncore.config import PolicyConfig, parse_set
@@ -158,12 +161,57 @@ def run(args) -> int:
            "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
                                for k, v in dataclasses.asdict(hyper).items()},
            "methods": summary}
+    ref = args.paired_with
+    if ref:
+        for m, (per, _) in res.items():
+            if m != ref:
+                summary[m]["paired_vs"] = {ref: {k: paired_difference(per[k], res[ref][0][k]) for k in METRICS}}
     write_atomic(out / "results.json", json.dumps(doc, indent=2))
+    write_atomic(out / "episodes.csv", episodes_csv(res))
     table = markdown_table(summary)
+    if ref and len(res) > 1:
+        table += "\n\n" + paired_table(summary, ref)
     write_atomic(out / "results.md", table + "\n")
     print(f"\n{args.episodes} episodes, preset {args.preset}, scenario {args.scenario}, seed {args.seed} (x100)\n")
     print(table)
     return 0
+
+
+def paired_difference(a, b) -> dict:
+    """Mean of a - b over the same episodes, its 95% interval (normal approximation) and the
+    two-sided p-value of the paired test (normal approximation to the t test)."""
+    d = np.asarray(a, np.float64) - np.asarray(b, np.float64)
+    n = len(d)
+    mean = float(d.mean())
+    se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else 0.0
+    p = 1.0 if se == 0.0 else float(math.erfc(abs(mean / se) / math.sqrt(2.0)))
+    if se == 0.0 and mean != 0.0:
+        p = 0.0
+    return {"mean": mean, "ci95": [mean - 1.96 * se, mean + 1.96 * se], "p": p}
+
+
+def paired_table(summary, ref: str) -> str:
+    head = (f"Paired difference from {ref} (same episodes, x100, [95% interval], p):\n\n| method | "
+            + " | ".join(METRICS) + " |\n|---|" + "---|" * len(METRICS))
+    rows = []
+    for m, s in summary.items():
+        if "paired_vs" not in s:
+            continue
+        d = s["paired_vs"][ref]
+        rows.append(f"| {m} | " + " | ".join(
+            f"{100 * d[k]['mean']:+.2f} [{100 * d[k]['ci95'][0]:+.2f}, {100 * d[k]['ci95'][1]:+.2f}] p={d[k]['p']:.3g}"
+            for k in METRICS) + " |")
+    return "\n".join([head] + rows)
+
+
+def episodes_csv(res) -> str:
+    """One row per (method, episode): the per-episode metrics (fractions) and redraws."""
+    cols = METRICS + EXTRA
+    lines = ["method,episode," + ",".join(cols) + ",redraws"]
+    for m, (per, raw) in res.items():
+        for i in range(len(per["SR"])):
+            lines.append(f"{m},{i}," + ",".join(f"{float(per[k][i]):.6g}" for k in cols) + f",{int(raw['redraws'][i])}")
+    return "\n".join(lines) + "\n"
 
 
 def add_parser(sub):
@@ -183,7 +231,9 @@ def add_parser(sub):
                    help="humans wait while the robot is close ahead (default: they ignore it, as in the paper)")
     p.add_argument("--humans-in-view", action="store_true",
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
-    p.add_argument("--batch", type=int, default=128, help="episodes in flight at once (a finished one hands its slot to the next)")
+    p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")
+    p.add_argument("--paired-with", default=None, metavar="METHOD",
+                   help="also report each method's paired difference from METHOD (same episodes)")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")

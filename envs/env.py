@@ -7,10 +7,15 @@ collision (centres closer than robot + human radius) or after ``max_steps`` step
 
 from __future__ import annotations
 
+import contextlib
+import io
+
 import flax.struct
 import jax
 import jax.numpy as jnp
-from brax.envs.base import Env, State
+
+with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Failed to import warp"
+    from brax.envs.base import Env, State
 
 from envs.config import EnvConfig
 from envs.episode import Episode, _coarse_factor, sample_episode

@@ -28,6 +28,8 @@ def test_bench_eikonal_writes_json(tmp_path, capsys):
     (["evaluate", "--scenario", "castle"], "--scenario"),
     (["evaluate", "--set", "alpha=3"], "alpha"),
     (["evaluate", "--map", "/nonexistent.png"], "--map"),
+    (["evaluate", "--preset", "habitat"], "--preset"),
+    (["evaluate", "--methods", "astar", "--paired-with", "orca"], "--paired-with"),
 ])
 def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
     argv = argv + (["--out", str(tmp_path)] if argv[0] == "evaluate" else [])
@@ -54,3 +56,31 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path):
     assert ep["occupancy"].dtype == bool and ep["occupancy"].shape[0] == 4
     # the saved trajectory starts at the start pose and its path length matches the metrics
     np.testing.assert_allclose(ep["robot"][:, 0], ep["start"], atol=1e-6)
+
+
+def test_importing_prints_nothing():
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-c", "import envs.env, envs.baselines, experiments.cli, experiments.evaluate"],
+                       capture_output=True, text=True, check=True)
+    assert r.stdout == "" and r.stderr == ""
+
+
+def test_paired_difference_and_episode_csv(tmp_path):
+    out = tmp_path / "p"
+    argv = ["evaluate", "--preset", "fast_crowd", "--methods", "astar,socialnav_map/no_dynamic_obstacles",
+            "--episodes", "3", "--batch", "2", "--seed", "1", "--paired-with", "astar", "--out", str(out)]
+    assert main(argv) == 0
+    doc = json.loads((out / "results.json").read_text())
+    assert doc["preset"] == "fast_crowd" and doc["scenario"]["config"]["robot"]["forward_m"] == 0.25
+    rows = (out / "episodes.csv").read_text().strip().splitlines()
+    assert len(rows) == 1 + 2 * 3
+    per = {}
+    for line in rows[1:]:
+        m, i, *vals = line.split(",")
+        per.setdefault(m, []).append(float(vals[4]))  # Final
+    d = doc["methods"]["socialnav_map/no_dynamic_obstacles"]["paired_vs"]["astar"]["Final"]
+    want = np.mean(np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"]))
+    assert d["mean"] == pytest.approx(want, abs=1e-5)
+    assert d["ci95"][0] <= d["mean"] <= d["ci95"][1] and 0.0 <= d["p"] <= 1.0

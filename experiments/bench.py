@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
 import time
 
@@ -98,39 +99,193 @@ def bench_eikonal(sizes, batch: int, seed: int = 0, repeats: int = 3):
     return rows
 
 
+def _record_observations(env, policy, n_episodes: int, steps: int, seed: int):
+    """Observations [steps, n, ...] of n episodes driven by the JAX policy (the reference is fed
+    the same ones), plus the first observations [n, ...] for ``init``."""
+    import jax
+
+    keys = jax.random.split(jax.random.PRNGKey(seed), n_episodes)
+
+    def one(key):
+        st = env.reset(key)
+        ps = policy.init(policy.params, st.obs, st.pipeline_state)
+
+        def body(c, _):
+            st, ps = c
+            ps, a = policy.act(policy.params, ps, st.obs, st.pipeline_state)
+            st2 = env.step(st, a)
+            return (st2, ps), st.obs
+
+        _, obs = jax.lax.scan(body, (st, ps), None, length=steps)
+        return st.obs, obs
+
+    first, obs = jax.jit(jax.vmap(one))(keys)
+    obs = jax.tree_util.tree_map(lambda x: np.swapaxes(np.asarray(x), 0, 1), obs)  # [steps, n, ...]
+    return jax.tree_util.tree_map(np.asarray, first), obs
+
+
+def _tile(tree, b: int, axis: int):
+    import jax
+
+    return jax.tree_util.tree_map(lambda x: np.take(x, np.arange(b) % x.shape[axis], axis=axis), tree)
+
+
+def bench_policy(env, batches, steps: int, seed: int = 0, ref_episodes: int = 2):
+    """Episode-steps/s of the batched SocialNav-Map step (vmapped, sharded over the devices)
+    against ``experiments/reference.py`` stepping the same observations one episode at a time."""
+    import jax
+    from jax.sharding import Mesh, PartitionSpec
+
+    from experiments.evaluate import method_registry
+    from experiments.reference import ReferencePolicy
+    from sncore import policy as snm
+
+    pol = method_registry()["socialnav_map"](env)
+    cfg = pol.params
+    n_rec = min(8, max(batches))
+    first, obs = _record_observations(env, pol, n_rec, steps, seed)
+
+    # reference: per episode, per step, in Python
+    t0 = time.perf_counter()
+    n_ref = 0
+    for e in range(min(ref_episodes, n_rec)):
+        ref = ReferencePolicy(cfg.static, jax.tree_util.tree_map(lambda x: np.asarray(x).item(), cfg.hyper))
+        ref.reset(jax.tree_util.tree_map(lambda x: x[e], first))
+        for t in range(steps):
+            ref.step(jax.tree_util.tree_map(lambda x: x[t, e], obs))
+            n_ref += 1
+    ref_rate = n_ref / (time.perf_counter() - t0)
+
+    rows = []
+    n_dev = len(jax.devices())
+    for b in batches:
+        d = n_dev if b % n_dev == 0 else 1
+
+        def run_all(f0, ob):
+            ps = jax.vmap(lambda o: snm.init(cfg, o))(f0)
+
+            def body(ps, o):
+                ps, a, _ = jax.vmap(lambda p, oo: snm.act(cfg, p, oo))(ps, o)
+                return ps, a
+
+            return jax.lax.scan(body, ps, ob)[1]
+
+        if d > 1:
+            mesh = Mesh(np.array(jax.devices()[:d]), ("b",))
+            fn = jax.jit(jax.shard_map(run_all, mesh=mesh, in_specs=(PartitionSpec("b"), PartitionSpec(None, "b")),
+                                       out_specs=PartitionSpec(None, "b"), check_vma=False))
+        else:
+            fn = jax.jit(run_all)
+        f0, ob = _tile(first, b, 0), _tile(obs, b, 1)
+        fn(f0, ob).block_until_ready()  # compile
+        t = time.perf_counter()
+        fn(f0, ob).block_until_ready()
+        rate = b * steps / (time.perf_counter() - t)
+        rows.append({"batch": b, "jax_steps_per_s": round(rate, 1), "reference_steps_per_s": round(ref_rate, 2),
+                     "ratio": round(rate / ref_rate, 2)})
+    return rows
+
+
+def bench_end_to_end(env, batches, steps: int, seed: int = 0):
+    """Useful episode-steps/s (steps of unfinished episodes) of simulator + SocialNav-Map through
+    the episode pool: ``b`` slots running 2 b episodes capped at ``steps`` steps each. Compile time
+    = first run - second run of the same call; peak RSS of the process so far."""
+    import dataclasses
+    import resource
+
+    import jax
+
+    from envs.env import SocialNavEnv
+    from envs.rollout import run_episodes
+    from experiments.evaluate import episode_keys, method_registry
+
+    env = SocialNavEnv(dataclasses.replace(env.cfg, max_steps=steps))
+    pol = method_registry()["socialnav_map"](env)
+    rows = []
+    for b in batches:
+        keys = episode_keys(seed, 2 * b)
+        times = []
+        for _ in range(2):
+            t = time.perf_counter()
+            out = run_episodes(env, pol, keys, slots=b)
+            times.append(time.perf_counter() - t)
+        useful = int(out["steps"].sum())
+        rows.append({"batch": b, "episodes": 2 * b, "useful_steps": useful,
+                     "steps_per_s": round(useful / times[1], 1), "compile_s": round(times[0] - times[1], 1),
+                     "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                     "devices": len(jax.devices())})
+    return rows
+
+
 def run(args) -> int:
     import jax
 
-    if args.target == "eikonal":
+    batches = _positive_list(args.batch, "--batch", 1, 4096)
+    if not 1 <= args.repeats <= 100:
+        raise ValueError(f"--repeats must be in [1, 100]; got {args.repeats}")
+    if not 1 <= args.steps <= 10000:
+        raise ValueError(f"--steps must be in [1, 10000]; got {args.steps}")
+    targets = ["policy", "end_to_end", "eikonal"] if args.target == "all" else [args.target]
+    doc = {"meta": {"devices": len(jax.devices()), "jax": jax.__version__, "machine": platform.machine(),
+                    "processor": platform.processor(), "cpus": os.cpu_count(), "seed": args.seed,
+                    "steps": args.steps, "preset": args.preset}}
+    env = None
+    if "policy" in targets or "end_to_end" in targets:
+        from envs.config import preset
+        from envs.env import SocialNavEnv
+
+        env = SocialNavEnv(preset(args.preset))
+    if "policy" in targets:
+        doc["policy"] = rows = bench_policy(env, batches, args.steps, seed=args.seed)
+        print(f"\nPolicy step (SocialNav-Map), preset {args.preset}, {len(jax.devices())} device(s)")
+        print("| batch | jax episode-steps/s | reference episode-steps/s | ratio |\n|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['batch']} | {r['jax_steps_per_s']:.1f} | {r['reference_steps_per_s']:.2f} | {r['ratio']:.1f} |")
+    if "end_to_end" in targets:
+        doc["end_to_end"] = rows = bench_end_to_end(env, batches, args.steps, seed=args.seed)
+        print(f"\nEnd to end (simulator + SocialNav-Map, episode pool), {len(jax.devices())} device(s)")
+        print("| slots | episodes | useful episode-steps/s | compile s | peak RSS MB |\n|---|---|---|---|---|")
+        for r in rows:
+            print(f"| {r['batch']} | {r['episodes']} | {r['steps_per_s']:.1f} | {r['compile_s']:.1f} | {r['peak_rss_mb']:.0f} |")
+    if "eikonal" in targets:
         sizes = _positive_ints(args.sizes, "--sizes")
-        if not 1 <= args.batch <= 4096:
-            raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
-        if not 1 <= args.repeats <= 100:
-            raise ValueError(f"--repeats must be in [1, 100]; got {args.repeats}")
-        rows = bench_eikonal(sizes, args.batch, seed=args.seed, repeats=args.repeats)
-        print(f"\nEikonal, batch {args.batch}, {len(jax.devices())} XLA host device(s), "
+        eb = max(batches)
+        doc["eikonal"] = rows = bench_eikonal(sizes, eb, seed=args.seed, repeats=args.repeats)
+        print(f"\nEikonal, batch {eb}, {len(jax.devices())} XLA host device(s), "
               f"{platform.processor() or platform.machine()}")
         print("| grid | jax ms/grid | skfmm ms/grid | ratio jax/skfmm |")
         print("|---|---|---|---|")
         for r in rows:
             print(f"| {r['size']}x{r['size']} | {r['jax_ms_per_grid']:.3f} | "
                   f"{r['skfmm_ms_per_grid']:.3f} | {r['ratio']:.3f} |")
-        if args.json:
-            meta = {"devices": len(jax.devices()), "jax": jax.__version__,
-                    "machine": platform.machine(), "seed": args.seed}
-            with open(args.json, "w") as fh:
-                json.dump({"eikonal": rows, "meta": meta}, fh, indent=2)
-        return 0
-    raise ValueError(f"unknown bench target {args.target!r}; allowed: eikonal")
+    if args.json:
+        from experiments.evaluate import write_atomic
+
+        write_atomic(args.json, json.dumps(doc, indent=2))
+    return 0
+
+
+def _positive_list(text: str, name: str, lo: int, hi: int):
+    try:
+        vals = [int(v) for v in str(text).split(",") if v.strip()]
+    except ValueError:
+        raise ValueError(f"{name} must be comma-separated integers; got {text!r}") from None
+    if not vals or any(v < lo or v > hi for v in vals):
+        raise ValueError(f"{name} must list integers in [{lo}, {hi}]; got {text!r}")
+    return vals
 
 
 def add_parser(sub):
     p = sub.add_parser("bench", help="benchmarks against references measured in the same run",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("target", choices=["eikonal"], help="what to benchmark")
-    p.add_argument("--sizes", default="120,200,240,400", help="comma-separated grid sizes (cells)")
-    p.add_argument("--batch", type=int, default=256, help="grids per batched call")
+    p.add_argument("target", nargs="?", default="all", choices=["all", "policy", "end_to_end", "eikonal"],
+                   help="what to benchmark (all: policy, end_to_end and eikonal)")
+    p.add_argument("--batch", default="1,16,64,256",
+                   help="comma-separated batch sizes (eikonal: grids per call, the largest)")
+    p.add_argument("--steps", type=int, default=100, help="policy steps per episode (policy, end_to_end)")
+    p.add_argument("--preset", default="socialnav_map", help="benchmark preset of the environment")
+    p.add_argument("--sizes", default="120,200,240,400", help="comma-separated grid sizes (cells), eikonal")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--repeats", type=int, default=3, help="timed batched calls (best is kept)")
+    p.add_argument("--repeats", type=int, default=3, help="timed batched calls (best is kept), eikonal")
     p.add_argument("--json", default=None, help="write results to this JSON file")
     p.set_defaults(func=run)

@@ -211,9 +211,13 @@ class ReferencePolicy:
         g_l = goal - [c0, r0]
         inside = np.all((g_l >= 0) & (g_l <= Wn - 1))
         if not inside:
+            d = g_l - a_l
             if bool(h.intermediate_goal):
-                d = g_l - a_l
                 g_l = a_l + d / max(np.linalg.norm(d), 1e-6) * (Wn / 3.0)
+            else:  # the window's edge on the way to the goal (bearing kept)
+                a = np.clip(a_l, 3.0, Wn - 4.0)
+                s = min([((Wn - 4.0 if d[i] > 0 else 3.0) - a[i]) / d[i] for i in range(2) if abs(d[i]) >= 1e-9] + [1.0])
+                g_l = a + max(s, 0.0) * d
         g_l = np.clip(g_l, 3.0, Wn - 4.0)
         dil = int(round(float(h.dilation)))
         free = ~dilation(obstacles, disk(dil)).astype(bool) if dil > 0 else ~obstacles

@@ -49,12 +49,19 @@ def intermediate_goal(agent_local, goal_local, size, use_intermediate):
     """Goal in window cells (col, row) [eq. 10].
 
     Inside the window the goal is kept. Outside, with ``use_intermediate``: a point at
-    min(W, H) / 3 from the agent toward the goal; without: the goal clamped to the window.
-    Either way clamped to [3, size - 4]. ``size`` is the window edge (cells).
+    min(W, H) / 3 from the agent toward the goal; without: where the segment from the agent
+    to the goal leaves the window (the goal's bearing kept). Either way within [3, size - 4].
+    ``size`` is the window edge (cells).
     """
+    lo, hi = 3.0, size - 4.0
     inside = jnp.all((goal_local >= 0) & (goal_local <= size - 1))
     d = goal_local - agent_local
     n = jnp.linalg.norm(d)
     mid = agent_local + d / jnp.maximum(n, 1e-6) * (size / 3.0)
-    out = jnp.where(use_intermediate, mid, goal_local)
-    return jnp.clip(jnp.where(inside, goal_local, out), 3.0, size - 4.0)
+    a = jnp.clip(agent_local, lo, hi)
+    # largest s in [0, 1] with a + s d inside the box, per axis
+    safe = jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
+    s_ax = jnp.where(jnp.abs(d) < 1e-9, jnp.inf, jnp.where(d > 0, hi - a, lo - a) / safe)
+    edge = a + jnp.clip(jnp.min(s_ax), 0.0, 1.0) * d
+    out = jnp.where(use_intermediate, mid, edge)
+    return jnp.clip(jnp.where(inside, goal_local, out), lo, hi)

@@ -135,8 +135,13 @@ def test_intermediate_goal_on_segment():
     assert abs(cross) < 1e-3
     inside = np.asarray(coords.intermediate_goal(a, jnp.array([40.0, 50.0]), 64, True))
     np.testing.assert_allclose(inside, [40.0, 50.0])
-    clamped = np.asarray(coords.intermediate_goal(a, g, 64, False))
-    np.testing.assert_allclose(clamped, [60.0, 60.0])
+    # without the intermediate goal: where the way to the goal leaves the window, same bearing
+    edge = np.asarray(coords.intermediate_goal(a, g, 64, False))
+    np.testing.assert_allclose(edge, [60.0, 32.0 + 28.0 * 68.0 / 168.0], rtol=1e-5)
+    cross = (edge - np.asarray(a))[0] * d[1] - (edge - np.asarray(a))[1] * d[0]
+    assert abs(cross) < 1e-3
+    behind = np.asarray(coords.intermediate_goal(a, jnp.array([-100.0, 20.0]), 64, False))
+    np.testing.assert_allclose(behind, [3.0, 32.0 - 29.0 * 12.0 / 132.0], rtol=1e-5)
 
 
 def test_world_map_roundtrip_and_rotation():

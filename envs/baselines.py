@@ -11,7 +11,6 @@ from __future__ import annotations
 import math
 from typing import Callable, NamedTuple
 
-import jax
 import jax.numpy as jnp
 
 from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap

@@ -17,17 +17,13 @@ def _use_both_cores():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from experiments import bench
+    from experiments import ablation, bench, evaluate
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     bench.add_parser(sub)
-    try:
-        from experiments import evaluate
-    except ImportError:  # pragma: no cover - evaluate lands with the simulator
-        evaluate = None
-    if evaluate is not None:
-        evaluate.add_parser(sub)
+    evaluate.add_parser(sub)
+    ablation.add_parser(sub)
     return p
 
 

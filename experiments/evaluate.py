@@ -5,15 +5,14 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import os
 import pathlib
 
 import numpy as np
 
 from experiments.progress import Progress
+from experiments.stats import METRICS
 
-METRICS = ["SR", "SPL", "PSC", "H_Coll", "Final"]
 EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
 
 
@@ -83,7 +82,7 @@ def episode_keys(seed: int, episodes: int):
     return jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(np.arange(episodes))
 
 
-def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None):
+def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None, tag: str = ""):
     """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics.
 
     ``batch`` episodes are in flight at a time; a finished one hands its slot to the next.
@@ -95,23 +94,25 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
     results = {}
     for name in methods:
         policy = reg[name](env, hyper)
-        with Progress(episodes, f"evaluate {name}") as bar:
+        with Progress(episodes, f"{name} seed {seed}") as bar:
             out = run_episodes(env, policy, keys, slots=batch, record=save_dir is not None,
                                on_progress=bar.set)
         results[name] = (out["metrics"], out)
         if save_dir is not None:
-            _save(save_dir / f"episodes-{name.replace('/', '_')}.npz", [out], env)
+            _save(save_dir / f"episodes-{name.replace('/', '_')}{tag}.npz", [out], env)
     return results
 
 
 def _save(path, chunks, env):
     cat = lambda k: np.concatenate([c[k] for c in chunks])  # noqa: E731
+    tmp = pathlib.Path(str(path) + ".tmp.npz")
     np.savez_compressed(
-        path, occupancy=cat("occupancy"), resolution_m=np.float32(env.res),
+        tmp, occupancy=cat("occupancy"), resolution_m=np.float32(env.res),
         origin_m=np.zeros(2, np.float32), start=cat("start"), goal=cat("goal"),
         geodesic_m=cat("geodesic_m"), robot=cat("robot"), humans=cat("humans"),
         human_valid=cat("human_valid"), steps=cat("steps"), actions=cat("actions"),
         success=cat("success"), human_collision=cat("collided"))
+    os.replace(tmp, path)
 
 
 def write_atomic(path, text: str):
@@ -122,105 +123,95 @@ def write_atomic(path, text: str):
     os.replace(tmp, path)
 
 
-def markdown_table(summary) -> str:
-    head = "| method | " + " | ".join(METRICS) + " |\n|---|" + "---|" * len(METRICS)
-    rows = [f"| {m} | " + " | ".join(f"{100 * s[k]['mean']:.2f}" for k in METRICS) + " |"
-            for m, s in summary.items()]
-    return "\n".join([head] + rows)
-
-
-def run(args) -> int:
-    from envs.metrics import aggregate
-
-    methods = [m for m in args.methods.split(",") if m]
-    reg = method_registry()
-    bad = [m for m in methods if m not in reg]
-    if not methods or bad:
-        raise ValueError(f"--methods must list names from {sorted(reg)}; got {args.methods!r}")
+def check_common(args, methods):
+    """Validate the flags shared by evaluate and ablation (one line naming the flag)."""
     if not 1 <= args.episodes <= 1_000_000:
         raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
-    if args.paired_with and args.paired_with not in methods:
-        raise ValueError(f"--paired-with must be one of --methods {methods}; got {args.paired_with!r}")
+    if not 1 <= args.seeds <= 100:
+        raise ValueError(f"--seeds must be in [1, 100]; got {args.seeds}")
     if not 1 <= args.batch <= 4096:
         raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+    if getattr(args, "paired_with", None) and args.paired_with not in methods:
+        raise ValueError(f"--paired-with must be one of --methods {methods}; got {args.paired_with!r}")
+
+
+def run_evaluation(args, methods, label: str = "evaluate"):
+    """Evaluate ``methods`` on ``args.seeds`` episode sets; write results.json, results.md,
+    table.md, table.tex and episodes.csv to ``args.out``; returns the results document."""
+    from experiments import stats
     from sncore.config import PolicyConfig, parse_set
 
     hyper = parse_set(args.set).validate(PolicyConfig())
     env = build_env(args)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    res = evaluate(env, methods, args.episodes, args.seed, args.batch,
-                   save_dir=out if args.save_episodes else None, hyper=hyper)
-    summary = {m: aggregate({k: per[k] for k in METRICS + EXTRA}) for m, (per, _) in res.items()}
-    for m, (_, raw) in res.items():
-        summary[m]["valid_episode_fraction"] = float(raw["ok"].mean())
-        summary[m]["redrawn_episodes"] = int((raw["redraws"] > 0).sum())
-    doc = {"episodes": args.episodes, "seeds": [args.seed], "preset": args.preset,
-           "scenario": {"name": args.scenario, "map": args.map,
-                        "config": dataclasses.asdict(env.cfg)},
+    seeds = [args.seed + k for k in range(args.seeds)]
+    per_seed = []
+    for s in seeds:
+        save = out if args.save_episodes else None
+        per_seed.append(evaluate(env, methods, args.episodes, s, args.batch, save_dir=save, hyper=hyper,
+                                 tag=f"-seed{s}" if len(seeds) > 1 else ""))
+    seed_of = np.repeat(seeds, args.episodes)
+    per = {m: {k: np.concatenate([r[m][0][k] for r in per_seed]) for k in METRICS + EXTRA} for m in methods}
+    raw = {m: {k: np.concatenate([r[m][1][k] for r in per_seed]) for k in ("ok", "redraws")} for m in methods}
+    summary = {}
+    for m in methods:
+        summary[m] = {k: stats.summarise(per[m][k], seed_of) for k in METRICS + EXTRA}
+        summary[m]["valid_episode_fraction"] = float(raw[m]["ok"].mean())
+        summary[m]["redrawn_episodes"] = int((raw[m]["redraws"] > 0).sum())
+    ref = getattr(args, "paired_with", None)
+    if ref:
+        for m in methods:
+            if m != ref:
+                summary[m]["paired_vs"] = {ref: {k: stats.paired(per[m][k], per[ref][k], seed_of) for k in METRICS}}
+    doc = {"episodes": args.episodes, "seeds": seeds, "preset": args.preset,
+           "scenario": {"name": args.scenario, "map": args.map, "config": dataclasses.asdict(env.cfg)},
            "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
                                for k, v in dataclasses.asdict(hyper).items()},
            "methods": summary}
-    ref = args.paired_with
-    if ref:
-        for m, (per, _) in res.items():
-            if m != ref:
-                summary[m]["paired_vs"] = {ref: {k: paired_difference(per[k], res[ref][0][k]) for k in METRICS}}
     write_atomic(out / "results.json", json.dumps(doc, indent=2))
-    write_atomic(out / "episodes.csv", episodes_csv(res))
-    table = markdown_table(summary)
-    if ref and len(res) > 1:
-        table += "\n\n" + paired_table(summary, ref)
-    write_atomic(out / "results.md", table + "\n")
-    print(f"\n{args.episodes} episodes, preset {args.preset}, scenario {args.scenario}, seed {args.seed} (x100)\n")
-    print(table)
+    write_atomic(out / "episodes.csv", episodes_csv(per, raw, seed_of, args.episodes))
+    table = stats.markdown_table(summary, len(seeds))
+    write_atomic(out / "table.md", table + "\n")
+    cap = (f"{label}: {args.episodes} episodes x {len(seeds)} seed(s), preset {args.preset}, "
+           f"scenario {args.scenario} (x100" + (", mean ± std over seeds)" if len(seeds) > 1 else ")"))
+    write_atomic(out / "table.tex", stats.latex_table(summary, len(seeds), caption=cap))
+    full = table + "\n\n" + stats.intervals_table(summary)
+    if ref and len(methods) > 1:
+        full += "\n\n" + stats.paired_table(summary, ref)
+    write_atomic(out / "results.md", full + "\n")
+    print(f"\n{cap}\n")
+    print(full)
+    return doc
+
+
+def run(args) -> int:
+    methods = [m for m in args.methods.split(",") if m]
+    reg = method_registry()
+    bad = [m for m in methods if m not in reg]
+    if not methods or bad:
+        raise ValueError(f"--methods must list names from {sorted(reg)}; got {args.methods!r}")
+    check_common(args, methods)
+    run_evaluation(args, methods)
     return 0
 
 
-def paired_difference(a, b) -> dict:
-    """Mean of a - b over the same episodes, its 95% interval (normal approximation) and the
-    two-sided p-value of the paired test (normal approximation to the t test)."""
-    d = np.asarray(a, np.float64) - np.asarray(b, np.float64)
-    n = len(d)
-    mean = float(d.mean())
-    se = float(d.std(ddof=1) / math.sqrt(n)) if n > 1 else 0.0
-    p = 1.0 if se == 0.0 else float(math.erfc(abs(mean / se) / math.sqrt(2.0)))
-    if se == 0.0 and mean != 0.0:
-        p = 0.0
-    return {"mean": mean, "ci95": [mean - 1.96 * se, mean + 1.96 * se], "p": p}
-
-
-def paired_table(summary, ref: str) -> str:
-    head = (f"Paired difference from {ref} (same episodes, x100, [95% interval], p):\n\n| method | "
-            + " | ".join(METRICS) + " |\n|---|" + "---|" * len(METRICS))
-    rows = []
-    for m, s in summary.items():
-        if "paired_vs" not in s:
-            continue
-        d = s["paired_vs"][ref]
-        rows.append(f"| {m} | " + " | ".join(
-            f"{100 * d[k]['mean']:+.2f} [{100 * d[k]['ci95'][0]:+.2f}, {100 * d[k]['ci95'][1]:+.2f}] p={d[k]['p']:.3g}"
-            for k in METRICS) + " |")
-    return "\n".join([head] + rows)
-
-
-def episodes_csv(res) -> str:
-    """One row per (method, episode): the per-episode metrics (fractions) and redraws."""
+def episodes_csv(per, raw, seed_of, episodes: int) -> str:
+    """One row per (method, seed, episode): the per-episode metrics (fractions) and redraws."""
     cols = METRICS + EXTRA
-    lines = ["method,episode," + ",".join(cols) + ",redraws"]
-    for m, (per, raw) in res.items():
-        for i in range(len(per["SR"])):
-            lines.append(f"{m},{i}," + ",".join(f"{float(per[k][i]):.6g}" for k in cols) + f",{int(raw['redraws'][i])}")
+    lines = ["method,seed,episode," + ",".join(cols) + ",redraws"]
+    for m in per:
+        for i in range(len(per[m]["SR"])):
+            lines.append(f"{m},{seed_of[i]},{i % episodes}," + ",".join(f"{float(per[m][k][i]):.6g}" for k in cols)
+                         + f",{int(raw[m]['redraws'][i])}")
     return "\n".join(lines) + "\n"
 
 
-def add_parser(sub):
-    p = sub.add_parser("evaluate", help="evaluate methods on the simulator",
-                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--methods", default="astar", help="comma-separated method names")
-    p.add_argument("--episodes", type=int, default=256)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--out", default="runs/evaluate", help="output folder")
+def add_common(p):
+    """Flags shared by the commands that build an environment and evaluate on it."""
+    p.add_argument("--episodes", type=int, default=256, help="episodes per seed")
+    p.add_argument("--seed", type=int, default=0, help="first seed")
+    p.add_argument("--seeds", type=int, default=1, help="independent episode sets: seed, seed+1, ...")
     p.add_argument("--preset", default="socialnav_map",
                    help="benchmark preset: socialnav_map, falcon, falcon2024 or fast_crowd (README: Presets)")
     p.add_argument("--scenario", default="apartments", help="apartments or buildings")
@@ -232,9 +223,17 @@ def add_parser(sub):
     p.add_argument("--humans-in-view", action="store_true",
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
     p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")
-    p.add_argument("--paired-with", default=None, metavar="METHOD",
-                   help="also report each method's paired difference from METHOD (same episodes)")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")
+
+
+def add_parser(sub):
+    p = sub.add_parser("evaluate", help="evaluate methods on the simulator",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--methods", default="astar", help="comma-separated method names")
+    p.add_argument("--out", default="runs/evaluate", help="output folder")
+    p.add_argument("--paired-with", default=None, metavar="METHOD",
+                   help="also report each method's paired difference from METHOD (same episodes)")
+    add_common(p)
     p.set_defaults(func=run)

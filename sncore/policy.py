@@ -14,7 +14,6 @@ from __future__ import annotations
 import flax.struct
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from sncore import coords, dynamic, planner, prediction, projection
 from sncore.eikonal import distance_field

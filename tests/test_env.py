@@ -1,6 +1,5 @@
 """The simulator: determinism, geometry invariants over long rollouts, metrics, interfaces."""
 
-import math
 
 import numpy as np
 import pytest

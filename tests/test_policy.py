@@ -12,7 +12,7 @@ from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
 from envs.env import SocialNavEnv
 from envs.raycast import render_depth
 from experiments.reference import ReferencePolicy
-from sncore import coords, dynamic, planner, prediction, projection
+from sncore import coords, dynamic, prediction, projection
 from sncore import policy as snm
 from sncore.config import Hyper, PolicyConfig, parse_set
 

@@ -10,7 +10,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.config import PRESETS, CameraConfig, HumanConfig, SceneConfig, preset
+from envs.config import PRESETS, CameraConfig, SceneConfig, preset
 from envs.env import FORWARD, LEFT, RIGHT, SocialNavEnv
 from envs.humans import HumanState, step_humans
 from envs.rollout import run_episodes

@@ -5,7 +5,6 @@ import math
 import numpy as np
 import pytest
 
-import jax
 import jax.numpy as jnp
 
 from envs.config import CameraConfig

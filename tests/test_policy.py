@@ -253,3 +253,73 @@ def test_hyperparameters_are_traced_and_validated():
     with pytest.raises(ValueError, match="unknown hyperparameter"):
         parse_set(["radius=1"])
     assert float(parse_set(["r_human=0.3", "fusion=false"]).r_human) == 0.3
+
+
+def _walking_human_obs(t, pose=(5.0, 5.0, 0.0)):
+    """One human walking +x at 0.1 m/step from (6, 6) while facing +y (history and heading
+    disagree), seen on an empty floor."""
+    hm = np.zeros((200, 200), np.float32)
+    o = _obs(list(pose), [9.0, 5.0], depth_of(hm, list(pose)))
+    o["humans_xy"] = jnp.array([[6.0 + 0.1 * t, 6.0], [0.0, 0.0], [0.0, 0.0]])
+    o["humans_heading"] = jnp.array([math.pi / 2, 0.0, 0.0])
+    o["humans_valid"] = jnp.array([True, False, False])
+    return o
+
+
+def _run_variant(variant, steps=6):
+    cfg = snm.make_config(PCFG, Hyper(d_step=0.1), variant)
+    st = snm.init(cfg, _walking_human_obs(0))
+    act = jax.jit(snm.act)
+    for t in range(steps):
+        st, _, info = act(cfg, st, _walking_human_obs(t))
+    return st, info, cfg
+
+
+def _layer_at(st, cfg, xy):
+    cell = np.round(np.asarray(coords.world_to_map(jnp.asarray(xy), st.start, cfg.static))).astype(int)
+    act_ = np.asarray(dynamic.active(st.expire, st.t - 1))
+    return act_[cell[..., 1], cell[..., 0]]
+
+
+def test_variant_without_dynamic_obstacles_keeps_the_layer_empty():
+    st, info, _ = _run_variant("socialnav_map/no_dynamic_obstacles")
+    assert not np.asarray(info["dynamic"]).any()
+    assert not np.asarray(dynamic.active(st.expire, st.t - 1)).any()
+    st, info, _ = _run_variant("socialnav_map")
+    assert np.asarray(info["dynamic"]).any()  # the same scene does stamp with the full method
+
+
+def test_variant_without_fusion_stamps_both_predictions():
+    # history says +x (0.1 m/step), heading says +y: at k = 10 they are ~1.4 m apart
+    far_hist = np.array([6.0 + 0.1 * 5 + 1.0, 6.0])  # where history puts the human 10 steps on
+    far_orient = np.array([6.0 + 0.1 * 5, 6.0 + 1.0])  # where its heading does
+    st, _, cfg = _run_variant("socialnav_map/no_fusion")
+    assert _layer_at(st, cfg, far_hist) and _layer_at(st, cfg, far_orient)
+    st, info, cfg = _run_variant("socialnav_map")  # fused: one trajectory between the two
+    fused_end = np.asarray(info["pred_fused"])[0, -1]
+    assert _layer_at(st, cfg, fused_end)
+    assert not (_layer_at(st, cfg, far_hist) and _layer_at(st, cfg, far_orient))
+    st, _, cfg = _run_variant("socialnav_map/no_history")
+    assert _layer_at(st, cfg, far_orient) and not _layer_at(st, cfg, far_hist)
+    st, _, cfg = _run_variant("socialnav_map/no_orientation")
+    assert _layer_at(st, cfg, far_hist) and not _layer_at(st, cfg, far_orient)
+
+
+def test_variant_without_intermediate_goal_keeps_the_bearing():
+    hm = np.zeros((400, 400), np.float32)
+    pose = [5.0, 5.0, 0.0]
+    obs = _obs(pose, [15.0, 9.0], depth_of(hm, pose))  # 10.8 m away: outside the 3.2 m window
+    out = {}
+    for v in ["socialnav_map", "socialnav_map/no_intermediate_goal"]:
+        cfg = snm.make_config(PCFG, None, v)
+        _, _, info = jax.jit(snm.act)(cfg, snm.init(cfg, obs), obs)
+        r0, c0 = np.asarray(info["window_origin"])
+        g = np.asarray(info["goal_window"]) + [c0, r0]
+        a = np.asarray(coords.world_to_map(jnp.asarray(pose[:2], jnp.float32), jnp.asarray(pose, jnp.float32), PCFG))
+        out[v] = (g - a, g - [c0, r0])
+    bearing = math.atan2(4.0, 10.0)
+    for v, (d, gw) in out.items():
+        assert math.atan2(d[1], d[0]) == pytest.approx(bearing, abs=0.03), v
+    assert np.linalg.norm(out["socialnav_map"][0]) == pytest.approx(PCFG.window_cells / 3, abs=0.5)
+    # without: on the window's edge (x at its limit), further than W / 3
+    assert out["socialnav_map/no_intermediate_goal"][1][0] == pytest.approx(PCFG.window_cells - 4, abs=1e-3)

@@ -62,29 +62,48 @@ def test_robot_step_and_turn_match_the_source(name):
     assert PolicyConfig.for_env(cfg).give_up_steps == math.ceil(360 / turn)
 
 
-def _one_walker(env, start, goal, heading):
-    """An episode with one human walking from ``start`` to ``goal`` (m), the others off."""
+def _walkers(env, routes, heading, speed=0.09):
+    """An episode whose humans i walk routes[i] = (start, goal) (m), the others off."""
     ep = jax.jit(env.reset)(jax.random.PRNGKey(1)).pipeline_state.ep
-    f = env.f
-    cell = f * env.res
+    cell = env.f * env.res
     h, w = ep.human_fields.shape[-2:]
     free = np.ones((h, w), bool)
-    fields = []
-    for p in (start, goal, goal):
-        src = np.zeros((h, w), bool)
-        src[int(round(p[1] / cell)), int(round(p[0] / cell))] = True
-        fields.append(np.asarray(distance_field(jnp.asarray(free), jnp.asarray(src))))
     N = ep.human_valid.shape[0]
     wp = np.zeros((N, 3, 2), np.float32)
-    wp[0] = [start, goal, goal]
     flds = np.zeros(ep.human_fields.shape, np.float32)
-    flds[0] = np.stack(fields)
-    ep = ep.replace(human_valid=jnp.arange(N) == 0, human_wp=jnp.asarray(wp), human_fields=jnp.asarray(flds),
-                    human_speed=jnp.full((N,), 0.09, jnp.float32))
-    hs = HumanState(xy=jnp.asarray(wp[:, 0]), heading=jnp.full((N,), heading, jnp.float32),
+    for i, (start, goal) in enumerate(routes):
+        wp[i] = [start, goal, goal]
+        for j, p in enumerate((start, goal, goal)):
+            src = np.zeros((h, w), bool)
+            src[int(round(p[1] / cell)), int(round(p[0] / cell))] = True
+            flds[i, j] = np.asarray(distance_field(jnp.asarray(free), jnp.asarray(src)))
+    ep = ep.replace(human_valid=jnp.arange(N) < len(routes), human_wp=jnp.asarray(wp),
+                    human_fields=jnp.asarray(flds), human_speed=jnp.full((N,), speed, jnp.float32))
+    d = wp[:, 1] - wp[:, 0]
+    hd = np.where(np.isnan(heading), np.arctan2(d[:, 1], d[:, 0]), heading).astype(np.float32)
+    hs = HumanState(xy=jnp.asarray(wp[:, 0]), heading=jnp.asarray(hd),
                     target=jnp.ones(N, jnp.int32), stand=jnp.zeros(N, jnp.int32),
                     waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool))
     return ep, hs
+
+
+def _one_walker(env, start, goal, heading):
+    return _walkers(env, [(start, goal)], heading)
+
+
+def test_two_humans_walking_head_on_never_overlap():
+    # fast_crowd's 0.25 m steps, 0.95 m apart, walking toward each other: each move alone keeps
+    # 0.7 m to the other's old position, so checked against old positions both would move and
+    # end 0.45 m apart (bodies overlap); checked one after the other, the second waits
+    env = SocialNavEnv(small("fast_crowd"), heights=np.zeros((128, 128), np.float32))
+    ep, hs = _walkers(env, [((2.0, 3.2), (5.0, 3.2)), ((2.95, 3.2), (0.5, 3.2))], np.nan, speed=0.25)
+    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.f))
+    gaps = []
+    for i in range(30):
+        hs = step(jax.random.PRNGKey(i), hs)
+        gaps.append(float(jnp.linalg.norm(hs.xy[0] - hs.xy[1])))
+    assert min(gaps) >= 2 * env.cfg.humans.radius_m, min(gaps)
+    assert min(gaps) < 0.95  # they did walk toward each other
 
 
 def test_human_turns_in_place_then_walks_at_its_speed_then_stands():

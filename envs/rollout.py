@@ -49,18 +49,22 @@ class _Carry:
 
 
 def _reset(env, key):
-    """Reset with redraws: attempt 0 uses ``key`` itself, attempt a > 0 ``fold_in(key, a)``."""
-    st = env.reset(key)
+    """Reset with redraws: attempt 0 uses ``key`` itself, attempt a > 0 ``fold_in(key, a)``.
+    One traced ``env.reset`` (inside the loop), so the program holds a single copy of it."""
+    proto = jax.eval_shape(env.reset, key)
+    st0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), proto)
 
     def cond(c):
         a, st = c
-        return (~st.pipeline_state.ep.ok) & (a < MAX_REDRAWS)
+        return (a < 0) | ((~st.pipeline_state.ep.ok) & (a < MAX_REDRAWS))
 
     def body(c):
         a, _ = c
-        return a + 1, env.reset(jax.random.fold_in(key, a + 1))
+        a = a + 1
+        k = jnp.where(a == 0, key, jax.random.fold_in(key, a))
+        return a, env.reset(k)
 
-    a, st = jax.lax.while_loop(cond, body, (jnp.int32(0), st))
+    a, st = jax.lax.while_loop(cond, body, (jnp.int32(-1), st0))
     return st, a
 
 
@@ -113,21 +117,15 @@ def _device_program(env, policy, record: bool, n_slots: int):
         return s.replace(state=st2, pstate=ps, rec=rec)
 
     def init(keys, n_valid, params):
+        # empty slots: the first segment fills them (resets live in one place only, which
+        # keeps the compiled programs small)
         E = keys.shape[0]
         proto = jax.eval_shape(lambda: new_slot(params, keys[0], 0, False))
-        empty = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), proto)
-
-        def one(_, i):
-            s = jax.lax.cond(i < n_valid, lambda: new_slot(params, keys[jnp.minimum(i, E - 1)], i, True),
-                             lambda: empty)
-            return None, s
-
-        _, slots = jax.lax.scan(one, None, jnp.arange(n_slots, dtype=jnp.int32))
+        slots = jax.tree_util.tree_map(lambda x: jnp.zeros((n_slots,) + x.shape, x.dtype), proto)
         res = jax.eval_shape(lambda s: _result(env, s.state.pipeline_state, s.redraws, s.rec), proto)
         out = jax.tree_util.tree_map(lambda x: jnp.zeros((E,) + x.shape, x.dtype), res)
         z = jnp.zeros((1,), jnp.int32)
-        return _Carry(slots=slots, out=out, next=jnp.minimum(n_slots, n_valid).astype(jnp.int32).reshape(1),
-                      done=z, t=z)
+        return _Carry(slots=slots, out=out, next=z, done=z, t=z)
 
     def segment(carry: _Carry, keys, n_valid, params, n_steps):
         E = keys.shape[0]
@@ -136,7 +134,8 @@ def _device_program(env, policy, record: bool, n_slots: int):
             s = jax.lax.cond(s.active, lambda: step_slot(params, s), lambda: s)
             fin = s.active & s.state.pipeline_state.done
             res = _result(env, s.state.pipeline_state, s.redraws, s.rec)
-            take = fin & (nxt < n_valid)
+            # a slot that just finished, or one still empty, takes the next pending episode
+            take = (fin | ~s.active) & (nxt < n_valid)
             s2 = jax.lax.cond(take, lambda: new_slot(params, keys[jnp.minimum(nxt, E - 1)], nxt, True),
                               lambda: s.replace(active=s.active & ~fin))
             return nxt + take.astype(jnp.int32), (s2, res, jnp.where(fin, s.idx, E))
@@ -148,7 +147,8 @@ def _device_program(env, policy, record: bool, n_slots: int):
             return _Carry(slots=slots, out=out, next=nxt.reshape(1), done=c.done + n_fin, t=c.t + 1)
 
         t_end = carry.t[0] + n_steps
-        return jax.lax.while_loop(lambda c: (c.t[0] < t_end) & jnp.any(c.slots.active), body, carry)
+        pending = lambda c: jnp.any(c.slots.active) | (c.next[0] < n_valid)  # noqa: E731
+        return jax.lax.while_loop(lambda c: (c.t[0] < t_end) & pending(c), body, carry)
 
     return init, segment
 

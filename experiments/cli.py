@@ -27,8 +27,21 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _compilation_cache():
+    # Compiled programs are kept on disk, so a second run of the same command skips most of
+    # the compile time. SNMAP_CACHE_DIR sets the folder; an empty value turns it off.
+    path = os.environ.get("SNMAP_CACHE_DIR", os.path.join(os.path.expanduser("~"), ".cache", "snmap", "jax"))
+    if not path:
+        return
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
 def main(argv=None) -> int:
     _use_both_cores()
+    _compilation_cache()
     parser = build_parser()
     args = parser.parse_args(argv)
     try:

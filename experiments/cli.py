@@ -17,13 +17,14 @@ def _use_both_cores():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from experiments import ablation, bench, evaluate
+    from experiments import ablation, bench, evaluate, sweep
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
     bench.add_parser(sub)
     evaluate.add_parser(sub)
     ablation.add_parser(sub)
+    sweep.add_parser(sub)
     return p
 
 

@@ -84,3 +84,26 @@ def test_paired_difference_and_episode_csv(tmp_path):
     want = np.mean(np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"]))
     assert d["mean"] == pytest.approx(want, abs=1e-5)
     assert d["ci95"][0] <= d["mean"] <= d["ci95"][1] and 0.0 <= d["p"] <= 1.0
+
+
+def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, capsys):
+    out = tmp_path / "sw"
+    argv = ["sweep", "--r-human", "0.25", "--alpha", "0.5,1.0", "--episodes", "2", "--batch", "2",
+            "--preset", "fast_crowd", "--seed", "2", "--out", str(out)]
+    assert main(argv) == 0
+    rows = (out / "sweep.csv").read_text().strip().splitlines()
+    assert rows[0].startswith("r_human,alpha,SR,SR_lo,SR_hi") and len(rows) == 3
+    kept, lost = out / "points" / "r0.2500_a0.5000.npz", out / "points" / "r0.2500_a1.0000.npz"
+    stamp = kept.stat().st_mtime_ns
+    final_before = [line.split(",")[14] for line in rows[1:]]
+    lost.unlink()  # as if the sweep was killed while this point was in flight
+    capsys.readouterr()
+    assert main(argv) == 0
+    assert "1 of 2 points already" in capsys.readouterr().out
+    assert kept.stat().st_mtime_ns == stamp and lost.exists()  # only the missing point ran again
+    rows2 = (out / "sweep.csv").read_text().strip().splitlines()
+    assert [line.split(",")[14] for line in rows2[1:]] == final_before  # same episodes, same numbers
+    best = json.loads((out / "best.json").read_text())
+    assert best["paper_point"] == [0.25, 0.5] and (out / "final_heatmap.png").exists()
+    assert main(argv[:-4] + ["--seed", "3", "--out", str(out)]) == 2
+    assert "different seeds" in capsys.readouterr().err

@@ -1,0 +1,215 @@
+"""``snmap sweep``: SocialNav-Map over an r_human x alpha grid, every point on the same episodes.
+
+Each point is written as it finishes (``DIR/sweep.csv`` rewritten atomically, its per-episode
+metrics in ``DIR/points/``), so a killed sweep rerun with the same arguments skips the finished
+points. ``DIR/sweep.json`` holds the run's configuration: a rerun whose configuration differs
+is refused, naming the field. Hyperparameters are traced: the grid compiles once.
+At the end: the Final Score as a heatmap and a 3-D surface (``final_heatmap.png``,
+``final_surface.png``, best point marked, like the paper's Figure 4) and the best point's
+paired difference from the paper's choice (r_human 0.25 m, alpha 0.5) in ``best.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import pathlib
+
+import numpy as np
+
+from experiments.progress import Progress
+from experiments.stats import METRICS
+
+PAPER_POINT = (0.25, 0.5)
+
+
+def parse_range(text: str, name: str, lo: float, hi: float):
+    """'a:b:step' (inclusive) or 'v1,v2,...' -> sorted values, each in [lo, hi]."""
+    try:
+        if ":" in text:
+            a, b, st = (float(x) for x in text.split(":"))
+            if st <= 0 or b < a:
+                raise ValueError
+            vals = list(np.round(np.arange(a, b + st / 2, st), 6))
+        else:
+            vals = [round(float(x), 6) for x in text.split(",") if x.strip()]
+    except ValueError:
+        raise ValueError(f"{name} must be start:stop:step (step > 0) or a comma list; got {text!r}") from None
+    if not vals or len(vals) > 200 or any(v < lo or v > hi for v in vals):
+        raise ValueError(f"{name} must list 1-200 values in [{lo}, {hi}]; got {text!r}")
+    return sorted(set(float(v) for v in vals))
+
+
+def _key(r, a):
+    return f"r{r:.4f}_a{a:.4f}"
+
+
+def _write_csv(path, rows):
+    from experiments.evaluate import write_atomic
+
+    cols = ["r_human", "alpha"] + [f"{k}{s}" for k in METRICS for s in ("", "_lo", "_hi")]
+    lines = [",".join(cols)]
+    for r in sorted(rows, key=lambda r: (r["r_human"], r["alpha"])):
+        lines.append(",".join(f"{r[c]:.6g}" for c in cols))
+    write_atomic(path, "\n".join(lines) + "\n")
+
+
+def _read_rows(out: pathlib.Path):
+    rows = {}
+    for f in sorted((out / "points").glob("*.npz")):
+        d = np.load(f)
+        rows[f.stem] = d
+    return rows
+
+
+def _row(r, a, per, seed_of):
+    from experiments.stats import summarise
+
+    row = {"r_human": r, "alpha": a}
+    for k in METRICS:
+        s = summarise(per[k], seed_of)
+        row[k], row[k + "_lo"], row[k + "_hi"] = s["mean"], s["boot95"][0], s["boot95"][1]
+    return row
+
+
+def plot(rows, rs, als, out: pathlib.Path, best):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    Z = np.full((len(rs), len(als)), np.nan)
+    for row in rows:
+        Z[rs.index(row["r_human"]), als.index(row["alpha"])] = 100 * row["Final"]
+    fig, ax = plt.subplots(figsize=(6, 4.4), dpi=120)
+    im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis",
+                   extent=[als[0] - 0.5 * _step(als), als[-1] + 0.5 * _step(als),
+                           rs[0] - 0.5 * _step(rs), rs[-1] + 0.5 * _step(rs)])
+    ax.plot([best[1]], [best[0]], marker="*", color="red", markersize=14, label=f"best {best}")
+    ax.plot([PAPER_POINT[1]], [PAPER_POINT[0]], marker="o", mfc="none", color="white", markersize=10,
+            label=f"paper {PAPER_POINT}")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("r_human (m)")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.colorbar(im, ax=ax, label="Final (x100)")
+    ax.set_title("Final Score over r_human x alpha", fontsize=9)
+    fig.tight_layout()
+    _save(fig, out / "final_heatmap.png")
+    fig = plt.figure(figsize=(6.4, 4.8), dpi=120)
+    ax = fig.add_subplot(projection="3d")
+    A, R = np.meshgrid(als, rs)
+    ax.plot_surface(A, R, np.nan_to_num(Z, nan=np.nanmin(Z)), cmap="viridis", edgecolor="none", alpha=0.9)
+    bi = (rs.index(best[0]), als.index(best[1]))
+    ax.scatter([best[1]], [best[0]], [Z[bi]], color="red", s=60, marker="*")
+    ax.set_xlabel("alpha")
+    ax.set_ylabel("r_human (m)")
+    ax.set_zlabel("Final (x100)")
+    ax.set_title("Final Score (like the paper's Figure 4)", fontsize=9)
+    fig.tight_layout()
+    _save(fig, out / "final_surface.png")
+    plt.close("all")
+
+
+def _step(v):
+    return (v[1] - v[0]) if len(v) > 1 else 0.1
+
+
+def _save(fig, path):
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp)
+    tmp.replace(path)
+
+
+def run(args) -> int:
+    from envs.rollout import run_episodes
+    from experiments.evaluate import build_env, episode_keys, method_registry, write_atomic
+    from experiments.stats import paired
+    from sncore.config import PolicyConfig, parse_set
+
+    rs = parse_range(args.r_human, "--r-human", 0.0, 0.5)
+    als = parse_range(args.alpha, "--alpha", 0.0, 1.0)
+    if not 1 <= args.episodes <= 1_000_000:
+        raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
+    if not 1 <= args.seeds <= 100:
+        raise ValueError(f"--seeds must be in [1, 100]; got {args.seeds}")
+    if not 1 <= args.batch <= 4096:
+        raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+    base = parse_set(args.set)
+    if any(k in ("r_human", "alpha") for k in (s.split("=", 1)[0].strip() for s in args.set)):
+        raise ValueError("--set must not name r_human or alpha: they are the sweep's axes")
+    base.validate(PolicyConfig())
+    env = build_env(args)
+    out = pathlib.Path(args.out)
+    (out / "points").mkdir(parents=True, exist_ok=True)
+    seeds = [args.seed + k for k in range(args.seeds)]
+    config = {"preset": args.preset, "scenario": args.scenario, "map": args.map, "episodes": args.episodes,
+              "seeds": seeds, "humans": args.humans, "humans_react": bool(args.humans_react),
+              "humans_in_view": bool(args.humans_in_view),
+              "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
+                                  for k, v in dataclasses.asdict(base).items() if k not in ("r_human", "alpha")}}
+    cfg_path = out / "sweep.json"
+    if cfg_path.exists():
+        old = json.loads(cfg_path.read_text())
+        for k in sorted(set(old) | set(config)):
+            if old.get(k) != config.get(k):
+                raise ValueError(f"{out} holds a sweep with a different {k} ({old.get(k)!r}, now {config.get(k)!r}); "
+                                 "use another --out or the same arguments")
+    write_atomic(cfg_path, json.dumps(config, indent=2))
+
+    points = list(itertools.product(rs, als))
+    if PAPER_POINT not in points:
+        points.append(PAPER_POINT)  # needed for the paired difference of the best point
+    done = _read_rows(out)
+    todo = [p for p in points if _key(*p) not in done]
+    keys = [episode_keys(s, args.episodes) for s in seeds]
+    seed_of = np.repeat(seeds, args.episodes)
+    factory = method_registry()["socialnav_map"]
+    if todo:
+        print(f"sweep: {len(points) - len(todo)} of {len(points)} points already in {out}, {len(todo)} to run")
+    with Progress(len(todo) * len(seeds) * args.episodes, "sweep") as bar:
+        for i, (r, a) in enumerate(todo):
+            pol = factory(env, base.replace(r_human=r, alpha=a))
+            per = []
+            for j, k in enumerate(keys):
+                first = (i * len(seeds) + j) * args.episodes
+                o = run_episodes(env, pol, k, slots=args.batch, on_progress=lambda n, f=first: bar.set(f + n))
+                per.append(o["metrics"])
+            per = {m: np.concatenate([p[m] for p in per]) for m in METRICS}
+            tmp = out / "points" / (_key(r, a) + ".tmp.npz")
+            np.savez(tmp, r_human=r, alpha=a, **per)
+            tmp.replace(out / "points" / (_key(r, a) + ".npz"))
+            done[_key(r, a)] = np.load(out / "points" / (_key(r, a) + ".npz"))
+            _write_csv(out / "sweep.csv", [_row(float(d["r_human"]), float(d["alpha"]), d, seed_of)
+                                           for kk, d in done.items() if (float(d["r_human"]), float(d["alpha"])) in
+                                           set(itertools.product(rs, als))])
+    grid = set(itertools.product(rs, als))
+    rows = [_row(float(d["r_human"]), float(d["alpha"]), d, seed_of) for d in done.values()
+            if (float(d["r_human"]), float(d["alpha"])) in grid]
+    _write_csv(out / "sweep.csv", rows)
+    best_row = max(rows, key=lambda r: r["Final"])
+    best = (best_row["r_human"], best_row["alpha"])
+    ref = done[_key(*PAPER_POINT)]
+    bd = done[_key(*best)]
+    diff = {k: paired(bd[k], ref[k], seed_of) for k in METRICS}
+    write_atomic(out / "best.json", json.dumps({"best": {"r_human": best[0], "alpha": best[1]},
+                                                 "best_metrics": best_row, "paper_point": list(PAPER_POINT),
+                                                 "paired_difference_from_paper_point": diff}, indent=2))
+    plot(rows, rs, als, out, best)
+    print(f"\nbest Final {100 * best_row['Final']:.2f} at r_human {best[0]}, alpha {best[1]}; "
+          f"paired difference from the paper's {PAPER_POINT}: {100 * diff['Final']['mean']:+.2f} "
+          f"[{100 * diff['Final']['boot95'][0]:+.2f}, {100 * diff['Final']['boot95'][1]:+.2f}] (x100)")
+    return 0
+
+
+def add_parser(sub):
+    from experiments.evaluate import add_common
+
+    p = sub.add_parser("sweep", help="SocialNav-Map over an r_human x alpha grid (resumable)",
+                       formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--r-human", default="0.10:0.50:0.05", help="start:stop:step or comma list (m)")
+    p.add_argument("--alpha", default="0.0:1.0:0.1", help="start:stop:step or comma list")
+    p.add_argument("--out", default="runs/sweep", help="output folder (rerun with the same arguments to resume)")
+    add_common(p)
+    p.set_defaults(func=run, episodes=128)

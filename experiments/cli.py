@@ -17,7 +17,7 @@ def _use_both_cores():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from experiments import ablation, bench, evaluate, sweep
+    from experiments import ablation, bench, evaluate, render, sweep
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -25,6 +25,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_parser(sub)
     ablation.add_parser(sub)
     sweep.add_parser(sub)
+    render.add_parser(sub)
     return p
 
 

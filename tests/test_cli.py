@@ -107,3 +107,21 @@ def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, caps
     assert best["paper_point"] == [0.25, 0.5] and (out / "final_heatmap.png").exists()
     assert main(argv[:-4] + ["--seed", "3", "--out", str(out)]) == 2
     assert "different seeds" in capsys.readouterr().err
+
+
+def test_render_writes_an_animated_gif_with_a_metrics_frame(tmp_path, capsys):
+    from PIL import Image
+
+    out = tmp_path / "ep.gif"
+    assert main(["render", "--method", "socialnav_map", "--preset", "fast_crowd", "--seed", "0", "--episode", "1",
+                 "--every", "8", "--out", str(out)]) == 0
+    msg = capsys.readouterr().out
+    steps = int(msg.split(" steps")[0].split()[-1])
+    im = Image.open(out)
+    assert im.n_frames == len(range(0, steps, 8)) + 2  # every 8th step, the last one, the metrics frame
+    im.seek(im.n_frames - 2)
+    last = np.asarray(im.convert("RGB"), np.int32)
+    im.seek(im.n_frames - 1)
+    final = np.asarray(im.convert("RGB"), np.int32)
+    assert np.abs(final - last).sum() > 0  # the metrics line is drawn on the final frame
+    assert main(["render", "--out", str(tmp_path / "x.png")]) == 2

@@ -51,6 +51,9 @@ def main(argv=None) -> int:
     except ValueError as e:  # configuration and input errors: one clear line, no traceback
         print(f"snmap {args.command}: error: {e}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:  # Ctrl-C: finished files are complete (written atomically)
+        print(f"\nsnmap {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

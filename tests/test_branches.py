@@ -158,19 +158,23 @@ def test_no_path_recovery_turns_drops_marks_then_stops():
 
 
 def test_near_the_goal_it_aims_at_the_goal_itself():
-    # the goal 0.3 m away, 40 deg to the left; a wall stub right of the line pulls the ring's
-    # best cell away from the goal's bearing, but within 2 ring radii the goal itself is the target
+    # the goal 0.45 m straight ahead behind a short wall stub: the planner's short-term goal lies
+    # round the stub (a turn), but within 2 ring radii (0.5 m) the goal itself is the target
     cfg = snm.make_config(PCFG)
     hm = np.zeros((200, 200), np.float32)
     pose = [5.0, 5.0, 0.0]
-    goal = [5.0 + 0.3 * math.cos(math.radians(40)), 5.0 + 0.3 * math.sin(math.radians(40))]
-    obs = _obs(pose, goal, _depth(hm, pose))
-    _, a, info = jax.jit(snm.act)(cfg, snm.init(cfg, obs), obs)
-    assert int(a) == LEFT  # turn toward the goal (40 deg > 15 deg)
-    far_goal = [5.0 + 3.0 * math.cos(math.radians(10)), 5.0 + 3.0 * math.sin(math.radians(10))]
-    obs2 = _obs(pose, far_goal, _depth(hm, pose))
-    _, a2, _ = jax.jit(snm.act)(cfg, snm.init(cfg, obs2), obs2)
-    assert int(a2) == FORWARD
+    M = PCFG.map_cells
+    stub = np.zeros((M, M), bool)
+    stub[M // 2 - 4:M // 2 + 5, M // 2 + 5] = True
+    act = jax.jit(snm.act)
+    obs = _obs(pose, [5.45, 5.0], _depth(hm, pose))
+    st, a, info = act(cfg, snm.init(cfg, obs).replace(static=jnp.asarray(stub)), obs)
+    stg = np.asarray(info["stg"]) - PCFG.window_cells // 2  # relative to the agent, at the window's centre
+    assert abs(math.degrees(math.atan2(stg[1], stg[0]))) > 15  # the ring's best cell is round the stub
+    assert int(a) == FORWARD  # but it heads for the goal
+    obs = _obs(pose, [5.65, 5.0], _depth(hm, pose))  # 0.65 m: beyond the override, the planner leads
+    _, a2, _ = act(cfg, snm.init(cfg, obs).replace(static=jnp.asarray(stub)), obs)
+    assert int(a2) in (LEFT, RIGHT)
 
 
 SMALL = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=0),

@@ -125,3 +125,16 @@ def test_render_writes_an_animated_gif_with_a_metrics_frame(tmp_path, capsys):
     final = np.asarray(im.convert("RGB"), np.int32)
     assert np.abs(final - last).sum() > 0  # the metrics line is drawn on the final frame
     assert main(["render", "--out", str(tmp_path / "x.png")]) == 2
+
+
+def test_set_values_reach_the_policy(tmp_path):
+    common = ["evaluate", "--methods", "socialnav_map", "--preset", "fast_crowd", "--episodes", "3",
+              "--batch", "3", "--seed", "5", "--save-episodes"]
+    assert main(common + ["--out", str(tmp_path / "a")]) == 0
+    assert main(common + ["--out", str(tmp_path / "b"), "--set", "r_human=0.5", "--set", "pred_width=0.5"]) == 0
+    ra = json.loads((tmp_path / "a" / "results.json").read_text())
+    rb = json.loads((tmp_path / "b" / "results.json").read_text())
+    assert ra["hyperparameters"]["r_human"] == 0.25 and rb["hyperparameters"]["r_human"] == 0.5
+    ta = np.load(tmp_path / "a" / "episodes-socialnav_map.npz")["actions"]
+    tb = np.load(tmp_path / "b" / "episodes-socialnav_map.npz")["actions"]
+    assert (ta != tb).any()  # bigger human disks change what the robot does

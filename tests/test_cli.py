@@ -74,12 +74,13 @@ def test_paired_difference_and_episode_csv(tmp_path):
     assert main(argv) == 0
     doc = json.loads((out / "results.json").read_text())
     assert doc["preset"] == "fast_crowd" and doc["scenario"]["config"]["robot"]["forward_m"] == 0.25
-    rows = (out / "episodes.csv").read_text().strip().splitlines()
-    assert len(rows) == 1 + 2 * 3
+    import csv
+
+    rows = list(csv.DictReader((out / "episodes.csv").read_text().splitlines()))
+    assert len(rows) == 2 * 3 and {r["seed"] for r in rows} == {"1"}
     per = {}
-    for line in rows[1:]:
-        m, i, *vals = line.split(",")
-        per.setdefault(m, []).append(float(vals[4]))  # Final
+    for r in rows:
+        per.setdefault(r["method"], []).append(float(r["Final"]))
     d = doc["methods"]["socialnav_map/no_dynamic_obstacles"]["paired_vs"]["astar"]["Final"]
     want = np.mean(np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"]))
     assert d["mean"] == pytest.approx(want, abs=1e-5)

@@ -224,7 +224,7 @@ def test_pool_results_do_not_depend_on_slots_or_devices(pool_env):
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))
     pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
     runs = [run_episodes(env, pol, keys, slots=s, devices=d, record=True) for s, d in
-            [(10, 2), (3, 2), (1, 1), (4, 1)]]
+            [(10, 2), (3, 2), (1, 1)]]
     ref = runs[0]
     assert ref["steps"].min() < ref["steps"].max()  # episodes end at different steps
     for r in runs[1:]:

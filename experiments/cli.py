@@ -1,4 +1,4 @@
-"""``snmap``: the command-line program. Subcommands live in their own modules."""
+"""snmap: batched evaluation of SocialNav-Map and its baselines on synthetic social-navigation episodes."""
 
 from __future__ import annotations
 

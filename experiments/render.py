@@ -43,6 +43,8 @@ def record_episode(env, method: str, key, hyper=None):
               "valid": np.asarray(sim.ep.human_valid), "depth": np.asarray(st.obs["depth"]), "t": int(sim.t)}
         hist.append(fr["humans"])
         if bool(sim.done):
+            if frames:  # the last frame keeps the last plan (the policy does not act any more)
+                fr.update({k: v for k, v in frames[-1].items() if k not in fr})
             frames.append(fr)
             break
         if snm_cfg is not None:

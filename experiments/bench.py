@@ -41,16 +41,6 @@ def door_map(rng: np.random.Generator, h: int, w: int | None = None, n_walls: in
     return free, source
 
 
-def _positive_ints(text: str, name: str):
-    try:
-        vals = [int(v) for v in text.split(",") if v.strip()]
-    except ValueError:
-        raise ValueError(f"{name} must be comma-separated integers; got {text!r}") from None
-    if not vals or any(v < 8 or v > 4096 for v in vals):
-        raise ValueError(f"{name} must list sizes in [8, 4096]; got {text!r}")
-    return vals
-
-
 def bench_eikonal(sizes, batch: int, seed: int = 0, repeats: int = 3):
     """Time ``distance_field_batch`` against ``skfmm.distance`` on the same door maps.
 
@@ -248,7 +238,7 @@ def run(args) -> int:
         for r in rows:
             print(f"| {r['batch']} | {r['episodes']} | {r['steps_per_s']:.1f} | {r['compile_s']:.1f} | {r['peak_rss_mb']:.0f} |")
     if "eikonal" in targets:
-        sizes = _positive_ints(args.sizes, "--sizes")
+        sizes = _positive_list(args.sizes, "--sizes", 8, 4096)
         eb = max(batches)
         doc["eikonal"] = rows = bench_eikonal(sizes, eb, seed=args.seed, repeats=args.repeats)
         print(f"\nEikonal, batch {eb}, {len(jax.devices())} XLA host device(s), "

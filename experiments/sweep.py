@@ -124,18 +124,13 @@ def _save(fig, path):
 
 def run(args) -> int:
     from envs.rollout import run_episodes
-    from experiments.evaluate import build_env, episode_keys, method_registry, write_atomic
+    from experiments.evaluate import build_env, check_common, episode_keys, method_registry, write_atomic
     from experiments.stats import paired
     from sncore.config import PolicyConfig, parse_set
 
     rs = parse_range(args.r_human, "--r-human", 0.0, 0.5)
     als = parse_range(args.alpha, "--alpha", 0.0, 1.0)
-    if not 1 <= args.episodes <= 1_000_000:
-        raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
-    if not 1 <= args.seeds <= 100:
-        raise ValueError(f"--seeds must be in [1, 100]; got {args.seeds}")
-    if not 1 <= args.batch <= 4096:
-        raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+    check_common(args, [])
     base = parse_set(args.set)
     if any(k in ("r_human", "alpha") for k in (s.split("=", 1)[0].strip() for s in args.set)):
         raise ValueError("--set must not name r_human or alpha: they are the sweep's axes")

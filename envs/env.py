@@ -20,7 +20,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Fa
 from envs.config import EnvConfig
 from envs.episode import Episode, _coarse_factor, sample_episode
 from envs.floorplan import generate
-from envs.geometry import disk_clear
+from envs.geometry import disk_clear, wrap_angle as _wrap
 from envs.humans import HumanState, init_humans, step_humans
 from envs.raycast import render_depth
 
@@ -44,10 +44,6 @@ class SimState:
     min_human_m: jax.Array  # closest approach to any human
     bumps: jax.Array  # int32 blocked forward steps
     key: jax.Array
-
-
-def _wrap(a):
-    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
 class SocialNavEnv(Env):

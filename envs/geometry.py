@@ -7,6 +7,11 @@ import jax.numpy as jnp
 __all__ = ["clearance", "cell_of", "disk_clear", "random_cell"]
 
 
+def wrap_angle(a):
+    """Angle(s) in radians wrapped to [-pi, pi)."""
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
 def clearance(occ, res: float, cap_cells: int = 24):
     """Exact Euclidean distance (m) from each cell centre to the nearest occupied cell centre.
 

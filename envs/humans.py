@@ -10,7 +10,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from envs.geometry import disk_clear
+from envs.geometry import disk_clear, wrap_angle as _wrap
 
 __all__ = ["HumanState", "init_humans", "step_humans"]
 
@@ -35,10 +35,6 @@ def init_humans(key, ep, cfg_env) -> HumanState:
     stand = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     return HumanState(xy=xy, heading=jnp.arctan2(d[:, 1], d[:, 0]), target=jnp.ones(N, jnp.int32),
                       stand=stand, waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool))
-
-
-def _wrap(a):
-    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
 def _cell_of(xy, cell_m, shape):

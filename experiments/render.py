@@ -55,12 +55,14 @@ def record_episode(env, method: str, key, hyper=None):
             to_world = lambda cells: np.asarray(map_to_world(jax.numpy.asarray(cells, jax.numpy.float32), ps.start, c))  # noqa: E731
             off = np.array([c0, r0], np.float32)
             ages = np.asarray(ps.expire)[r0:r0 + W, c0:c0 + W] - (int(ps.t) - 1)
+            life = np.clip(ages + 1, 0, None) / (float(snm_cfg.hyper.t_decay) + 1.0)
+            ys, xs = np.nonzero(life > 0)
             fr.update(window=(r0, c0), obstacles=np.asarray(info["obstacles"]), field=np.asarray(info["field"]),
-                      life=np.clip(ages + 1, 0, None) / (float(snm_cfg.hyper.t_decay) + 1.0),
+                      life=life, dyn_world=to_world(np.stack([xs, ys], -1).astype(np.float32) + off),
+                      dyn_life=life[ys, xs],
                       path=to_world(np.asarray(info["path"]) + off), stg=to_world(np.asarray(info["stg"]) + off),
                       goal_w=to_world(np.asarray(info["goal_window"]) + off),
                       pred=[np.asarray(info[k]) for k in ("pred_history", "pred_orientation", "pred_fused")],
-                      start=np.asarray(ps.start), map_cells=c.map_cells, res=c.resolution_m,
                       static=np.asarray(ps.static)[r0:r0 + W, c0:c0 + W] | np.asarray(ps.marks)[r0:r0 + W, c0:c0 + W],
                       history=np.array(hist[-10:]))
         else:
@@ -102,17 +104,9 @@ def draw_frame(rec, i: int, final: bool = False):
     ax.plot(*rec["goal"], "*", color="tab:green", ms=14, label="goal")
     if has_map:
         # dynamic obstacles in the window, fading with age, drawn in world coordinates
-        life = fr["life"]
-        ys, xs = np.nonzero(life > 0)
-        if len(ys):
-            r0, c0 = fr["window"]
-            from sncore.coords import map_to_world
-            import jax.numpy as jnp
-
-            cfg = _Cfg(fr["map_cells"], res)
-            w = np.asarray(map_to_world(jnp.asarray(np.stack([xs + c0, ys + r0], -1), jnp.float32),
-                                        jnp.asarray(fr["start"]), cfg))
-            ax.scatter(w[:, 0], w[:, 1], s=2, c=np.clip(life[ys, xs], 0, 1), cmap="Oranges", vmin=0, vmax=1,
+        w = fr["dyn_world"]
+        if len(w):
+            ax.scatter(w[:, 0], w[:, 1], s=2, c=np.clip(fr["dyn_life"], 0, 1), cmap="Oranges", vmin=0, vmax=1,
                        marker="s", linewidths=0)
         for j in np.nonzero(fr["valid"])[0]:
             h = fr["history"][:, j]
@@ -156,12 +150,6 @@ def draw_frame(rec, i: int, final: bool = False):
     img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
     plt.close(fig)
     return img
-
-
-class _Cfg:
-    def __init__(self, map_cells, resolution_m):
-        self.map_cells = map_cells
-        self.resolution_m = resolution_m
 
 
 def write_movie(rec, path, fps: int = 8, every: int = 1):

@@ -161,6 +161,12 @@ def run(args) -> int:
     keys = [episode_keys(s, args.episodes) for s in seeds]
     seed_of = np.repeat(seeds, args.episodes)
     factory = method_registry()["socialnav_map"]
+    grid = set(itertools.product(rs, als))
+
+    def grid_rows():  # the finished points of the grid (the paper's point may lie off it)
+        return [_row(float(d["r_human"]), float(d["alpha"]), d, seed_of) for d in done.values()
+                if (float(d["r_human"]), float(d["alpha"])) in grid]
+
     if todo:
         print(f"sweep: {len(points) - len(todo)} of {len(points)} points already in {out}, {len(todo)} to run")
     with Progress(len(todo) * len(seeds) * args.episodes, "sweep") as bar:
@@ -176,12 +182,8 @@ def run(args) -> int:
             np.savez(tmp, r_human=r, alpha=a, **per)
             tmp.replace(out / "points" / (_key(r, a) + ".npz"))
             done[_key(r, a)] = np.load(out / "points" / (_key(r, a) + ".npz"))
-            _write_csv(out / "sweep.csv", [_row(float(d["r_human"]), float(d["alpha"]), d, seed_of)
-                                           for kk, d in done.items() if (float(d["r_human"]), float(d["alpha"])) in
-                                           set(itertools.product(rs, als))])
-    grid = set(itertools.product(rs, als))
-    rows = [_row(float(d["r_human"]), float(d["alpha"]), d, seed_of) for d in done.values()
-            if (float(d["r_human"]), float(d["alpha"])) in grid]
+            _write_csv(out / "sweep.csv", grid_rows())
+    rows = grid_rows()
     _write_csv(out / "sweep.csv", rows)
     best_row = max(rows, key=lambda r: r["Final"])
     best = (best_row["r_human"], best_row["alpha"])

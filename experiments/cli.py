@@ -17,7 +17,7 @@ def _use_both_cores():
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from experiments import ablation, bench, evaluate, render, sweep
+    from experiments import ablation, bench, evaluate, predict_eval, render, sweep
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -26,6 +26,7 @@ def build_parser() -> argparse.ArgumentParser:
     ablation.add_parser(sub)
     sweep.add_parser(sub)
     render.add_parser(sub)
+    predict_eval.add_parser(sub)
     return p
 
 

@@ -122,6 +122,13 @@ class Hyper:
     orientation_prediction: bool = True
     fusion: bool = True
     dynamic_obstacles: bool = True
+    # The project's predictor (``prediction.velocity_prediction``) in place of the paper's fusion.
+    # Defaults: fitted with optax on ETH/UCY (all three scenes, ``snmap predict-eval``), converted
+    # from 0.4 s frames to simulator steps (experiments.predict_eval.decay_per_step).
+    velocity_predictor: bool = False
+    v_lag_decay: float = 0.966
+    v_scale: float = 1.0
+    v_damping: float = 0.998
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""
@@ -133,6 +140,9 @@ class Hyper:
         _check("d_step", float(self.d_step), 0.0, 1.0)
         _check("dilation", float(self.dilation), 0.0, cfg.max_dilation_cells)
         _check("goal_dilation", float(self.goal_dilation), 0.0, cfg.max_dilation_cells)
+        _check("v_lag_decay", float(self.v_lag_decay), 0.0, 1.0)
+        _check("v_scale", float(self.v_scale), 0.0, 3.0)
+        _check("v_damping", float(self.v_damping), 0.0, 1.0)
         return self
 
 

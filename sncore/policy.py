@@ -49,6 +49,7 @@ VARIANTS = {
     "socialnav_map/no_orientation": {"orientation_prediction": False},
     "socialnav_map/no_fusion": {"fusion": False},
     "socialnav_map/no_dynamic_obstacles": {"dynamic_obstacles": False},
+    "socialnav_map/velocity": {"velocity_predictor": True},
 }
 
 
@@ -87,6 +88,15 @@ def _predicted_disks(config, st, obs):
     first = jnp.where(h.fusion, fused, jnp.where(use_h[:, None, None], p_hist, p_orient))
     first_on = any_pred
     second_on = ~h.fusion & use_h & use_o
+    # the velocity predictor replaces all of the above (orientation while the history is short)
+    p_vel, ok_vel = prediction.velocity_prediction(st.hist_xy, st.hist_valid, h.v_lag_decay, h.v_scale,
+                                                   h.v_damping, K)
+    p_vel = jnp.where(ok_vel[:, None, None], p_vel, p_orient)
+    vp = h.velocity_predictor
+    first = jnp.where(vp, p_vel, first)
+    fused = jnp.where(vp, p_vel, fused)
+    first_on = jnp.where(vp, True, first_on)
+    second_on = jnp.where(vp, False, second_on)
     N = xy.shape[0]
     centres = jnp.concatenate([xy[:, None], first, p_orient], axis=1).reshape(-1, 2)
     on = jnp.concatenate([jnp.ones((N, 1), bool), jnp.broadcast_to(first_on[:, None], (N, K)),

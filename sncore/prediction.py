@@ -8,7 +8,7 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 __all__ = ["push_history", "history_prediction", "orientation_prediction", "fusion_weights",
-           "fuse"]
+           "fuse", "velocity_prediction"]
 
 
 def push_history(hist_xy, hist_valid, xy, valid):
@@ -59,3 +59,29 @@ def fuse(p_hist, hist_ok, p_orient, w_base, alpha):
     wh, wo = fusion_weights(w_base, alpha, p_hist.shape[1])
     fused = wh[None, :, None] * p_hist + wo[None, :, None] * p_orient
     return jnp.where(hist_ok[:, None, None], fused, p_orient)
+
+
+def velocity_prediction(hist_xy, hist_valid, lag_decay, scale, damping, horizon: int):
+    """Damped constant velocity from a smoothed velocity estimate (the project's zero-shot predictor).
+
+    v = sum_j w_j (p_t - p_{t-j}) / j over the valid lags j >= 1, w_j proportional to
+    lag_decay^(j-1) (0: the last step alone, the constant-velocity model); then
+    p_{t+k} = p_t + scale * v * sum_{i<k} damping^i. ``scale`` = 1 and ``damping`` = 1 with
+    ``lag_decay`` = 0 is exactly the constant-velocity model. Anchored at the newest position, so it
+    never lags it the way the least-squares line does. hist_xy [N, n, 2] oldest first (newest at
+    n - 1); returns (pred [N, K, 2], ok bool[N]: the newest and at least one earlier point valid).
+    """
+    n = hist_xy.shape[1]
+    j = jnp.arange(1, n, dtype=jnp.float32)  # lags 1 .. n-1
+    p_t = hist_xy[:, -1]
+    past = hist_xy[:, -2::-1]  # [N, n-1, 2]: p_{t-1}, p_{t-2}, ...
+    ok_j = hist_valid[:, -2::-1] & hist_valid[:, -1:]
+    w = jnp.where(ok_j, lag_decay ** (j - 1.0)[None], 0.0)
+    wsum = w.sum(1)
+    v = (w[..., None] * (p_t[:, None] - past) / j[None, :, None]).sum(1) / jnp.maximum(wsum, 1e-12)[:, None]
+    ok = wsum > 0
+    v = jnp.where(ok[:, None], v, 0.0)
+    i = jnp.arange(horizon, dtype=jnp.float32)
+    reach = jnp.cumsum(damping ** i)  # [K]: 1, 1 + d, 1 + d + d^2, ...
+    pred = p_t[:, None] + scale * reach[None, :, None] * v[:, None]
+    return pred, ok

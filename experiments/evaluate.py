@@ -10,30 +10,11 @@ import pathlib
 
 import numpy as np
 
+from experiments.methods import _policy_static, method_registry  # noqa: F401  (render, bench, sweep use it from here)
 from experiments.progress import Progress
 from experiments.stats import METRICS
 
 EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
-
-
-def method_registry():
-    """Name -> factory(env) -> Policy."""
-    from envs.baselines import astar, socialnav_map
-    from sncore.policy import VARIANTS
-
-    reg = {
-        "astar": lambda env, hyper=None: astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m,
-                                               env.cfg.robot.turn_deg),
-    }
-    for name in VARIANTS:
-        reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(_policy_static(env), hyper, v))(name)
-    return reg
-
-
-def _policy_static(env):
-    from sncore.config import PolicyConfig
-
-    return PolicyConfig.for_env(env.cfg)
 
 
 def build_env(args):

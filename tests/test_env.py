@@ -7,7 +7,7 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from envs.baselines import astar
+from envs.baselines.astar import astar
 from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
 from envs.env import FORWARD, STOP, SocialNavEnv
 from envs.floorplan import load_map_file

@@ -185,7 +185,7 @@ def test_failed_episodes_are_redrawn_and_valid():
     env = SocialNavEnv(cfg)
     keys = jax.random.split(jax.random.PRNGKey(3), 16)
     first_ok = np.asarray(jax.jit(jax.vmap(lambda k: env.reset(k).pipeline_state.ep.ok))(keys))
-    from envs.baselines import astar
+    from envs.baselines.astar import astar
 
     out = run_episodes(env, astar(env.res), keys, slots=4)
     assert (~first_ok).sum() >= 2  # the case is exercised
@@ -218,7 +218,7 @@ def pool_env():
 
 
 def test_pool_results_do_not_depend_on_slots_or_devices(pool_env):
-    from envs.baselines import astar
+    from envs.baselines.astar import astar
 
     env = pool_env
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))

@@ -1,0 +1,87 @@
+"""A*: the human-blind shortest path on the true map (the benchmark's A* row).
+
+Also the global path the ORCA baselines follow (``path_field``, ``path_target``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax.numpy as jnp
+
+from envs.baselines import Policy
+from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap
+from sncore.eikonal import distance_field
+
+__all__ = ["astar", "make", "path_field", "path_target"]
+
+
+def _cell(pose, res, shape):
+    c = jnp.clip(jnp.round(pose[0] / res).astype(jnp.int32), 0, shape[1] - 1)
+    r = jnp.clip(jnp.round(pose[1] / res).astype(jnp.int32), 0, shape[0] - 1)
+    return r, c
+
+
+def _lookahead(field, r, c, n: int):
+    """Follow the steepest 8-neighbour descent of ``field`` for n cells from (r, c)."""
+    h, w = field.shape
+    dr, dc = jnp.meshgrid(jnp.arange(-1, 2), jnp.arange(-1, 2), indexing="ij")
+    for _ in range(n):
+        rr, cc = jnp.clip(r + dr, 0, h - 1).ravel(), jnp.clip(c + dc, 0, w - 1).ravel()
+        k = jnp.argmin(field[rr, cc])
+        r, c = rr[k], cc[k]
+    return r, c
+
+
+def path_field(sim, res: float, robot_radius: float, extra_m: float = 0.1):
+    """Geodesic distance to the goal (cells) on the true map inflated by the robot radius plus
+    ``extra_m`` (so that the path keeps off the walls the robot would bump); where that closes a
+    passage, the plain robot-radius field, raised so that descent leads back onto the stricter map."""
+    ep = sim.ep
+    walk = ep.clear_m - 1.4143 * res >= robot_radius + extra_m
+    f = distance_field(walk, (ep.goal_field <= 0.0) & walk)
+    return jnp.where(f < 5e5, f, ep.goal_field + 1e4)
+
+
+def path_target(field, pose, goal, res: float, lookahead_m: float = 0.4):
+    """The point ``lookahead_m`` down the path from the robot (m), the goal itself when closer
+    than twice that; and whether the robot's cell is cut off from the goal."""
+    n = max(1, int(round(lookahead_m / res)))
+    r, c = _cell(pose, res, field.shape)
+    sr, sc = _lookahead(field, r, c, n)
+    stg = jnp.array([sc, sr], jnp.float32) * res
+    dist = jnp.linalg.norm(goal - pose[:2])
+    return jnp.where(dist < 2 * lookahead_m, goal, stg), field[r, c] > 5e5
+
+
+def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_deg: float = 15.0,
+          lookahead_m: float = 0.4, extra_m: float = 0.1):
+    """Human-blind shortest path on the true map (``path_field``, planned once per episode).
+
+    Forward when the heading error to a point ``lookahead_m`` down the path is under
+    ``turn_deg``, else turn toward it; stop within ``success_m`` of the goal or when the
+    goal cannot be reached.
+    """
+    tol = math.radians(turn_deg)
+
+    def init(params, obs, sim):
+        return path_field(sim, res, robot_radius, extra_m)
+
+    def act(params, field, obs, sim):
+        pose, goal = obs["pose"], obs["goal"]
+        stg, _ = path_target(field, pose, goal, res, lookahead_m)
+        dist = jnp.linalg.norm(goal - pose[:2])
+        err = _wrap(jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0]) - pose[2])
+        turn = jnp.where(err > 0, LEFT, RIGHT)
+        # after a blocked step, turn (toward the path) instead of pushing into the wall again
+        a = jnp.where((jnp.abs(err) < tol) & ~obs["blocked"], FORWARD, turn)
+        r, c = _cell(pose, res, field.shape)
+        no_path = sim.ep.goal_field[r, c] > 5e5
+        a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a)
+        return field, a.astype(jnp.int32)
+
+    return Policy(init, act)
+
+
+def make(env) -> Policy:
+    return astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)

@@ -1,0 +1,253 @@
+"""ORCA: half-planes, the incremental linear program and its fallback, against a plain NumPy port
+of RVO2 (early returns, Python lists), and two agents passing head-on."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.baselines import orca
+
+EPS = 1e-5
+
+
+def det(a, b):
+    return a[0] * b[1] - a[1] * b[0]
+
+
+def np_lines(pos, vel, others, r, tau, resp, dt=1.0):
+    lines = []
+    for op, ov in others:
+        rp, rv = op - pos, vel - ov
+        dsq, rsq = rp @ rp, r * r
+        if dsq > rsq:
+            w = rv - rp / tau
+            wl2 = w @ w
+            d1 = w @ rp
+            if d1 < 0 and d1 * d1 > rsq * wl2:
+                wl = math.sqrt(wl2)
+                uw = w / wl
+                d = np.array([uw[1], -uw[0]])
+                u = (r / tau - wl) * uw
+            else:
+                leg = math.sqrt(dsq - rsq)
+                if det(rp, w) > 0:
+                    d = np.array([rp[0] * leg - rp[1] * r, rp[0] * r + rp[1] * leg]) / dsq
+                else:
+                    d = -np.array([rp[0] * leg + rp[1] * r, -rp[0] * r + rp[1] * leg]) / dsq
+                u = (rv @ d) * d - rv
+        else:
+            w = rv - rp / dt
+            wl = math.sqrt(w @ w)
+            uw = w / wl
+            d = np.array([uw[1], -uw[0]])
+            u = (r / dt - wl) * uw
+        lines.append((vel + resp * u, d))
+    return lines
+
+
+def np_lp1(lines, no, radius, opt, dir_opt):
+    p, d = lines[no]
+    dot = p @ d
+    disc = dot * dot + radius * radius - p @ p
+    if disc < 0:
+        return None
+    s = math.sqrt(disc)
+    tl, tr = -dot - s, -dot + s
+    for i in range(no):
+        den = det(d, lines[i][1])
+        num = det(lines[i][1], p - lines[i][0])
+        if abs(den) <= EPS:
+            if num < 0:
+                return None
+            continue
+        t = num / den
+        if den >= 0:
+            tr = min(tr, t)
+        else:
+            tl = max(tl, t)
+        if tl > tr:
+            return None
+    if dir_opt:
+        return p + (tr if opt @ d > 0 else tl) * d
+    t = d @ (opt - p)
+    return p + min(max(t, tl), tr) * d
+
+
+def np_lp2(lines, radius, opt, dir_opt=False):
+    if dir_opt:
+        res = opt * radius
+    elif opt @ opt > radius * radius:
+        res = opt / np.linalg.norm(opt) * radius
+    else:
+        res = opt.copy()
+    for i, (p, d) in enumerate(lines):
+        if det(d, p - res) > 0:
+            new = np_lp1(lines, i, radius, opt, dir_opt)
+            if new is None:
+                return i, res
+            res = new
+    return len(lines), res
+
+
+def np_lp3(lines, begin, radius, res):
+    distance = 0.0
+    for i in range(begin, len(lines)):
+        pi, di = lines[i]
+        if det(di, pi - res) > distance:
+            proj = []
+            for j in range(i):
+                pj, dj = lines[j]
+                dt = det(di, dj)
+                if abs(dt) <= EPS:
+                    if di @ dj > 0:
+                        continue
+                    pt = 0.5 * (pi + pj)
+                else:
+                    pt = pi + (det(dj, pi - pj) / dt) * di
+                dd = dj - di
+                proj.append((pt, dd / np.linalg.norm(dd)))
+            keep = res
+            fail, new = np_lp2(proj, radius, np.array([-di[1], di[0]]), True)
+            res = keep if fail < len(proj) else new
+            distance = det(di, pi - res)
+    return res
+
+
+def np_solve(lines, radius, pref):
+    fail, res = np_lp2(lines, radius, pref)
+    if fail < len(lines):
+        res = np_lp3(lines, fail, radius, res)
+    return res
+
+
+def _case(rng, n):
+    pos = rng.normal(size=2)
+    vel = rng.normal(size=2) * 0.2
+    others = [(pos + rng.normal(size=2) * 1.2, rng.normal(size=2) * 0.2) for _ in range(n)]
+    pref = rng.normal(size=2) * 0.3
+    return pos, vel, others, pref
+
+
+_solve = jax.jit(lambda *a: orca.solve(*a))
+_lines = jax.jit(orca.orca_lines, static_argnums=(7,))
+
+
+def _jax_case(pos, vel, others, pref, r, tau, resp, radius):
+    op = jnp.asarray(np.array([o[0] for o in others]), jnp.float32)
+    ov = jnp.asarray(np.array([o[1] for o in others]), jnp.float32)
+    point, direction = _lines(jnp.asarray(pos, jnp.float32), jnp.asarray(vel, jnp.float32), op, ov,
+                              jnp.full(len(others), r, jnp.float32), tau, resp, 1.0)
+    v = _solve(point, direction, jnp.ones(len(others), bool), jnp.float32(radius), jnp.asarray(pref, jnp.float32))
+    return np.asarray(point), np.asarray(direction), np.asarray(v)
+
+
+def test_lines_and_velocities_equal_the_numpy_port_on_random_cases():
+    rng = np.random.default_rng(0)
+    infeasible = 0
+    for _ in range(150):
+        n = int(rng.integers(1, 7))
+        pos, vel, others, pref = _case(rng, n)
+        r, tau, resp, radius = 0.55, 5.0, float(rng.choice([0.5, 1.0])), 0.25
+        point, direction, v = _jax_case(pos, vel, others, pref, r, tau, resp, radius)
+        lines = np_lines(pos, vel, others, r, tau, resp)
+        np.testing.assert_allclose(point, np.array([p for p, _ in lines]), atol=1e-4)
+        np.testing.assert_allclose(direction, np.array([d for _, d in lines]), atol=1e-4)
+        infeasible += np_lp2(lines, radius, pref)[0] < len(lines)
+        np.testing.assert_allclose(v, np_solve(lines, radius, pref), atol=2e-4)
+    assert 10 <= infeasible <= 140  # both the program and its fallback were exercised
+
+
+def test_every_returned_velocity_meets_every_half_plane_when_they_can_be_met():
+    rng = np.random.default_rng(1)
+    checked = 0
+    for _ in range(150):
+        pos, vel, others, pref = _case(rng, int(rng.integers(1, 7)))
+        point, direction, v = _jax_case(pos, vel, others, pref, 0.55, 5.0, 1.0, 0.25)
+        lines = [(p, d) for p, d in zip(point, direction)]
+        if np_lp2(lines, 0.25, pref)[0] < len(lines):
+            continue  # infeasible: the fallback minimises the worst violation instead
+        checked += 1
+        assert np.linalg.norm(v) <= 0.25 + 1e-5
+        for p, d in lines:
+            assert det(d, v - p) >= -1e-4
+        # and it is the allowed velocity nearest the preferred one: no allowed sample is nearer
+        s = rng.uniform(-0.25, 0.25, size=(4000, 2))
+        s = s[np.linalg.norm(s, axis=1) <= 0.25]
+        ok = np.all([(d[0] * (s[:, 1] - p[1]) - d[1] * (s[:, 0] - p[0])) >= 0 for p, d in lines], axis=0)
+        if ok.any():
+            assert np.linalg.norm(v - pref) <= np.min(np.linalg.norm(s[ok] - pref, axis=1)) + 1e-4
+    assert checked >= 40
+
+
+def test_infeasible_fallback_minimises_the_largest_violation():
+    # three half-planes that cannot all be met inside the speed circle: v_y >= 0.2, v_y <= -0.2, v_x >= 0.1
+    point = jnp.array([[0.0, 0.2], [0.0, -0.2], [0.1, 0.0]], jnp.float32)
+    direction = jnp.array([[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0]], jnp.float32)
+    assert int(orca.linear_program2(point, direction, jnp.ones(3, bool), 0.25, jnp.array([0.3, 0.0]))[0]) < 3
+    v = np.asarray(_solve(point, direction, jnp.ones(3, bool), jnp.float32(0.25), jnp.array([0.3, 0.0])))
+    # the two opposite planes cannot both be met closer than 0.2 each (at v_y = 0): the optimum
+    viol = [-det(d, v - p) for p, d in zip(np.asarray(point), np.asarray(direction))]
+    assert abs(v[1]) < 1e-4 and max(viol) <= 0.2 + 1e-4
+    lines = list(zip(np.asarray(point, np.float64), np.asarray(direction, np.float64)))
+    np.testing.assert_allclose(v, np_solve(lines, 0.25, np.array([0.3, 0.0])), atol=1e-5)
+
+
+def test_masked_lines_are_ignored():
+    point = jnp.array([[5.0, 5.0], [0.0, 0.2]], jnp.float32)  # v_y >= 5 (masked: would forbid all), v_y >= 0.2
+    direction = jnp.array([[1.0, 0.0], [1.0, 0.0]], jnp.float32)
+    v = np.asarray(_solve(point, direction, jnp.array([False, True]), jnp.float32(0.25), jnp.array([0.0, 0.1])))
+    np.testing.assert_allclose(v, [0.0, 0.2], atol=1e-5)
+
+
+@pytest.mark.parametrize("offset", [0.0, 0.01, 0.2])
+def test_two_agents_head_on_pass_without_contact(offset):
+    """Both run ORCA (half responsibility each) toward each other's start; they never touch, and
+    they pass unless exactly aligned (perfect symmetry deadlocks ORCA, as in RVO2's examples)."""
+    r, tau, vmax = 0.55, 10.0, 0.1
+    pos = np.array([[0.0, 0.0], [4.0, offset]])
+    goals = pos[::-1].copy()
+    vel = np.zeros((2, 2))
+    min_d = np.inf
+    for _ in range(120):
+        new = []
+        for a in range(2):
+            b = 1 - a
+            to = goals[a] - pos[a]
+            pref = to / max(np.linalg.norm(to), 1e-9) * min(vmax, np.linalg.norm(to))
+            _, _, v = _jax_case(pos[a], vel[a], [(pos[b], vel[b])], pref, r, tau, 0.5, vmax)
+            new.append(v)
+        vel = np.array(new)
+        pos = pos + vel
+        min_d = min(min_d, np.linalg.norm(pos[0] - pos[1]))
+    assert min_d >= r - 1e-3
+    if offset > 0:
+        assert np.linalg.norm(pos - goals, axis=1).max() < 0.05  # and both arrive
+
+
+def test_orca_config_refuses_bad_values():
+    with pytest.raises(ValueError, match="orca.time_horizon_steps must be in"):
+        orca.ORCAConfig(time_horizon_steps=0.0)
+
+
+def test_orca_falcon_blend_closed_form():
+    from envs.baselines.orca_falcon import blend_heading
+
+    pose = jnp.array([0.0, 0.0, 0.0])
+    one = lambda xy, ph, last=True: blend_heading(pose, jnp.bool_(last), jnp.array([xy]), jnp.zeros((1, 2)),  # noqa: E731
+                                                  jnp.array([True]), jnp.float32(ph), 0.208)
+    # a standing human 1 m ahead: v = (0.208, 0) + (0.208 - 0.1, 0), clipped to one step: heading 0
+    t, active = one([1.0, 0.0], math.pi / 2)
+    assert bool(active) and abs(float(t) - 0.2 * math.pi / 2) < 1e-5
+    # 3 m away: inactive, the path's heading
+    t, active = one([3.0, 0.0], 1.0)
+    assert not bool(active) and abs(float(t) - 1.0) < 1e-6
+    # the released linear blend of angles, not wrapped: a robot standing still pushed away from a
+    # human behind it (velocity heading ~ -0.1), path heading 3.0
+    t, _ = one([-1.0, 0.1], 3.0, last=False)
+    d = math.hypot(1.0, 0.1)
+    v = np.array([-1.0, 0.1]) / d * (0.6 - d) / 4
+    vel_heading = math.atan2(v[1], v[0])
+    assert abs(float(t) - (0.8 * vel_heading + 0.2 * 3.0)) < 1e-5

@@ -229,3 +229,20 @@ def test_turning_never_blocks_and_right_turns_clockwise(wall_env):
     s2 = jax.jit(env.step)(s, RIGHT)
     assert not bool(s2.pipeline_state.blocked)
     assert float(s2.pipeline_state.pose[2]) == pytest.approx(-math.radians(env.cfg.robot.turn_deg), abs=1e-6)
+
+
+def test_no_dithering_a_turn_right_after_the_opposite_turn_keeps_turning_the_same_way():
+    """Goal 60 degrees to the right: a fresh policy turns right; one that just turned left keeps
+    turning left (the short-term goal flips between near-equal cells), and forward is unaffected."""
+    cfg = snm.make_config(PCFG)
+    hm = np.zeros((200, 200), np.float32)
+    pose = [5.0, 5.0, 0.0]
+    goal = [5.0 + 2.0 * math.cos(-1.05), 5.0 + 2.0 * math.sin(-1.05)]
+    obs = _obs(pose, goal, _depth(hm, pose))
+    act = jax.jit(snm.act)
+    st = snm.init(cfg, obs)
+    assert int(act(cfg, st, obs)[1]) == planner.RIGHT
+    assert int(act(cfg, st.replace(last=jnp.int32(planner.LEFT)), obs)[1]) == planner.LEFT
+    assert int(act(cfg, st.replace(last=jnp.int32(planner.RIGHT)), obs)[1]) == planner.RIGHT
+    ahead = _obs(pose, [7.0, 5.0], _depth(hm, pose))
+    assert int(act(cfg, snm.init(cfg, ahead).replace(last=jnp.int32(planner.LEFT)), ahead)[1]) == planner.FORWARD

@@ -178,14 +178,31 @@ def test_astar_rollouts_invariants_and_no_human_success(env):
     assert np.all(out["metrics"]["PSC"] == 1.0) and not out["collided"].any()
 
 
-def test_brax_wrappers_work(env):
+def test_brax_wrappers_keep_the_dynamics_and_count_the_episode(env):
     from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
 
-    w = EvalWrapper(VmapWrapper(EpisodeWrapper(env, episode_length=10, action_repeat=1)))
-    s = jax.jit(w.reset)(jax.random.split(jax.random.PRNGKey(0), 2))
-    s = jax.jit(w.step)(s, jnp.array([1, 2], jnp.int32))
-    assert s.obs["depth"].shape == (2, 12, 16)
-    assert s.info["eval_metrics"].active_episodes.shape == (2,)
+    L = 4
+    w = EvalWrapper(VmapWrapper(EpisodeWrapper(env, episode_length=L, action_repeat=1)))
+    keys = jax.random.split(jax.random.PRNGKey(0), 2)
+    reset_w, step_w = jax.jit(w.reset), jax.jit(w.step)
+    reset_e, step_e = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    sw, se = reset_w(keys), reset_e(keys)
+    np.testing.assert_array_equal(np.asarray(sw.obs["depth"]), np.asarray(se.obs["depth"]))
+    acts = jnp.array([FORWARD, 2], jnp.int32)  # forward, turn left
+    total = np.zeros(2)
+    for i in range(L):
+        sw, se = step_w(sw, acts), step_e(se, acts)
+        # the same simulator underneath: identical observations and rewards every step
+        np.testing.assert_array_equal(np.asarray(sw.obs["depth"]), np.asarray(se.obs["depth"]))
+        np.testing.assert_array_equal(np.asarray(sw.obs["pose"]), np.asarray(se.obs["pose"]))
+        np.testing.assert_array_equal(np.asarray(sw.reward), np.asarray(se.reward))
+        total += np.asarray(se.reward)
+        # EpisodeWrapper truncates at episode_length: done only on the last step (no episode ends earlier here)
+        assert bool(np.all(np.asarray(sw.done) == (1.0 if i == L - 1 else np.asarray(se.done))))
+    m = sw.info["eval_metrics"]
+    np.testing.assert_allclose(np.asarray(m.episode_metrics["reward"]), total, rtol=1e-6)
+    np.testing.assert_array_equal(np.asarray(m.episode_steps), [L, L])
+    assert not np.asarray(m.active_episodes).any()  # both episodes counted as finished
 
 
 def test_map_files(tmp_path):
@@ -227,12 +244,51 @@ def test_config_errors_name_the_field():
 def test_visibility_respects_fov_range_and_walls(env):
     s = jax.jit(env.reset)(jax.random.PRNGKey(5))
     sim = s.pipeline_state
-    n = sim.ep.heights.shape[0]
     hm = jnp.zeros_like(sim.ep.heights).at[:, 70:72].set(2.5)  # a wall at x = 3.5 m
-    ep = sim.ep.replace(heights=hm)
     pose = jnp.array([2.0, 3.0, 0.0])
     xy = jnp.array([[3.0, 3.0], [2.0, 4.5], [5.0, 3.0]])  # ahead; to the side (out of view); behind the wall
-    sim = sim.replace(ep=ep.replace(human_valid=jnp.ones(3, bool)), pose=pose,
-                      humans=sim.humans.replace(xy=xy))
-    np.testing.assert_array_equal(np.asarray(env.visible(sim)), [True, False, False])
-    del n
+    vis = lambda hm, pose, xy: np.asarray(env.visible(sim.replace(  # noqa: E731
+        ep=sim.ep.replace(heights=hm, human_valid=jnp.ones(len(xy), bool)), pose=pose,
+        humans=sim.humans.replace(xy=xy))))
+    np.testing.assert_array_equal(vis(hm, pose, xy), [True, False, False])
+    # range (camera.max_depth_m = 5 m), on an open floor: 4.8 m ahead seen, 5.3 m ahead not
+    assert env.cfg.camera.max_depth_m == 5.0
+    open_floor = jnp.zeros_like(sim.ep.heights)
+    far = jnp.array([[5.3, 3.0], [5.8, 3.0], [0.5, 3.0]])  # 4.8 m, 5.3 m ahead; 0 m (the robot's spot)
+    np.testing.assert_array_equal(vis(open_floor, jnp.array([0.5, 3.0, 0.0]), far), [True, False, True])
+
+
+def test_path_psc_bumps_and_step_limit_against_a_trace(env):
+    """Random actions; every counter of the simulator recomputed from the recorded trace."""
+
+    def one(key):
+        k0, k1 = jax.random.split(key)
+        st = env.reset(k0)
+
+        def body(st, k):
+            a = jax.random.choice(k, 4, p=jnp.array([0.0, 0.7, 0.15, 0.15]))
+            prev = st.pipeline_state
+            st = env.step(st, a)
+            s = st.pipeline_state
+            return st, (a, prev.done, prev.pose, s.pose, s.humans.xy, s.path_m, s.psc_steps, s.bumps, s.blocked, s.t)
+
+        _, tr = jax.lax.scan(body, st, jax.random.split(k1, env.cfg.max_steps + 5))
+        return st.pipeline_state.ep, tr
+
+    eps, tr = jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(3), 6))
+    a, was_done, p0, p1, hxy, path, psc, bumps, blocked, t = (np.asarray(x) for x in tr)
+    valid = np.asarray(eps.human_valid)
+    live = ~was_done  # steps taken before the episode ended
+    moved = np.linalg.norm(p1[..., :2] - p0[..., :2], axis=-1) * live
+    np.testing.assert_allclose(path[:, -1], moved.sum(1), atol=1e-4)  # path length = distance moved
+    d = np.linalg.norm(hxy - p1[..., None, :2], axis=-1)
+    dmin = np.where(valid[:, None], d, np.inf).min(-1)
+    np.testing.assert_array_equal(psc[:, -1], ((dmin >= env.cfg.psc_m) & live).sum(1))
+    # blocked: a forward step that moved less than 0.6 of the step; bumps count them
+    want_blocked = (a == FORWARD) & (moved < 0.6 * env.cfg.robot.forward_m) & live
+    np.testing.assert_array_equal(blocked & live, want_blocked)
+    np.testing.assert_array_equal(bumps[:, -1], want_blocked.sum(1))
+    assert want_blocked.any() and (~want_blocked & (a == FORWARD) & live).any()
+    # step limit: no episode runs past max_steps, and one still running there ends at it
+    assert t.max() == env.cfg.max_steps
+    assert np.all(t[:, -1] <= env.cfg.max_steps)

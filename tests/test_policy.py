@@ -118,11 +118,38 @@ def test_decay_removes_disk_exactly_after_t_decay_and_keeps_walls():
     np.testing.assert_array_equal(disk, (xx - 30) ** 2 + (yy - 20) ** 2 <= 25)
     assert np.array_equal(np.asarray(dynamic.active(layer, 12)), disk)  # t - t_create = 5 <= T_decay
     assert not np.asarray(dynamic.active(layer, 13)).any()  # 6 > T_decay: gone
-    # the static map is a different array: a wall under the disk stays after expiry
-    wall = np.zeros((M, M), bool)
-    wall[20, :] = True
-    combined_late = wall | np.asarray(dynamic.active(layer, 13))
-    np.testing.assert_array_equal(combined_late, wall)
+
+
+def test_an_expired_human_disk_leaves_the_wall_under_it_in_the_planners_obstacles():
+    """Through the policy: a wall in the static map, a human standing on it at step 0 and gone
+    after; once the disk expires the obstacle window holds exactly the wall again."""
+    cfg = snm.make_config(PCFG, Hyper(t_decay=3.0))
+    empty = jnp.zeros((CAM.height, CAM.width))  # no depth returns: the static map is left alone
+    obs = _obs([5.0, 5.0, 0.0], [5.5, 5.0], empty)
+    st = snm.init(cfg, obs)
+    half = PCFG.map_cells // 2
+    wall_row = half + 10  # 0.5 m to the robot's left, in map cells
+    static = np.zeros((PCFG.map_cells,) * 2, bool)
+    static[wall_row, half - 20:half + 20] = True
+    st = st.replace(static=jnp.asarray(static))
+    act = jax.jit(snm.act)
+    seen = []
+    for t in range(6):
+        o = dict(obs)
+        if t == 0:  # a human on the wall, 0.5 m left of the robot
+            o["humans_xy"] = jnp.array([[5.0, 5.5], [0.0, 0.0], [0.0, 0.0]])
+            o["humans_valid"] = jnp.array([True, False, False])
+        st, _, info = act(cfg, st, o)
+        r0, c0 = np.asarray(info["window_origin"])
+        W = PCFG.window_cells
+        seen.append((np.asarray(info["obstacles"]), static[r0:r0 + W, c0:c0 + W]))
+    obst0, wall_w = seen[0]
+    assert (obst0 & ~wall_w).sum() > 20  # the disk (and its predictions) beside the wall
+    for t in (1, 2, 3):
+        assert (seen[t][0] & ~seen[t][1]).any()  # alive through t_create + T_decay
+    for t in (4, 5):  # expired: exactly the wall, every wall cell still there
+        np.testing.assert_array_equal(seen[t][0], seen[t][1])
+    assert seen[5][1].sum() == 40
 
 
 def test_intermediate_goal_on_segment():

@@ -244,3 +244,34 @@ def test_pool_results_do_not_depend_on_slots_or_devices(pool_env):
     n = int(st.pipeline_state.t)
     assert n == ref["steps"][4]
     np.testing.assert_array_equal(np.array(poses), ref["robot"][4, :n + 1])
+
+
+def test_a_blocked_human_gives_up_its_waypoint_after_ten_waits():
+    """A human standing 0.6 m ahead on the route: the walker waits (no move) and, after more than 10
+    blocked steps, heads for its next waypoint instead."""
+    env = SocialNavEnv(small("fast_crowd"), heights=np.zeros((128, 128), np.float32))
+    ep, hs = _walkers(env, [((1.0, 3.2), (5.0, 3.2)), ((1.6, 3.2), (1.6, 3.2))], np.nan, speed=0.25)
+    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.full(2, -10.0), env.cfg, env.res, env.f))
+    targets, xs = [], []
+    for i in range(13):
+        hs = step(jax.random.PRNGKey(i), hs)
+        targets.append(int(hs.target[0]))
+        xs.append(float(hs.xy[0, 0]))
+    assert xs[:10] == [1.0] * 10  # waiting behind the standing human
+    assert targets[:10] == [1] * 10 and targets[11] == 2  # gave up waypoint 1 after the 11th wait
+
+
+@pytest.mark.parametrize("react", [False, True])
+def test_reacting_humans_wait_for_the_robot_close_ahead(react):
+    cfg = small("socialnav_map")
+    cfg = dataclasses.replace(cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=react))
+    env = SocialNavEnv(cfg, heights=np.zeros((128, 128), np.float32))
+    ep, hs = _walkers(env, [((1.2, 3.2), (5.0, 3.2))], np.nan, speed=0.09)
+    robot = jnp.array([2.0, 3.2])  # 0.8 m ahead of the human, on its path
+    hs2 = jax.jit(lambda k, hs: step_humans(k, hs, ep, robot, env.cfg, env.res, env.f))(jax.random.PRNGKey(0), hs)
+    moved = float(jnp.linalg.norm(hs2.xy[0] - hs.xy[0]))
+    assert (moved < 1e-6) if react else (moved > 0.05)
+    # behind the human (not ahead): a reacting human walks on
+    behind = jnp.array([0.4, 3.2])
+    hs3 = jax.jit(lambda k, hs: step_humans(k, hs, ep, behind, env.cfg, env.res, env.f))(jax.random.PRNGKey(0), hs)
+    assert float(jnp.linalg.norm(hs3.xy[0] - hs.xy[0])) > 0.05

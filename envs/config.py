@@ -107,7 +107,7 @@ class HumanConfig:
 
 @dataclasses.dataclass(frozen=True)
 class SceneConfig:
-    scenario: str = "apartments"  # or "buildings"
+    scenario: str = "apartments"  # or "buildings", or "ethucy" (replayed pedestrians, ``replay_path``)
     size_m: float = 12.8  # square scene edge
     resolution_m: float = 0.05  # metres per cell
     wall_height_m: float = 2.5
@@ -115,10 +115,13 @@ class SceneConfig:
     furniture: int = 8  # furniture pieces tried per scene
     geodesic_min_m: float = 3.0  # start-goal geodesic distance range
     geodesic_max_m: float = 10.0
+    replay_path: str = ""  # ethucy: the track file (or folder of one) whose pedestrians are replayed
 
     def __post_init__(self):
         if self.scenario not in SCENARIOS:
-            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)}; got {self.scenario!r}")
+            raise ValueError(f"scenario must be one of {sorted(SCENARIOS)} (or ethucy:DIR); got {self.scenario!r}")
+        if (self.scenario == "ethucy") != bool(self.replay_path):
+            raise ValueError("scenario ethucy needs replay_path (a track file or a folder of one), and only it")
         _check("scene.size_m", self.size_m, 4.0, 40.0)
         _check("scene.resolution_m", self.resolution_m, 0.02, 0.2)
         _check("scene.wall_height_m", self.wall_height_m, 1.0, 5.0)
@@ -132,7 +135,9 @@ class SceneConfig:
         return int(round(self.size_m / self.resolution_m))
 
 
-SCENARIOS = {"apartments": {}, "buildings": {"size_m": 16.0, "geodesic_max_m": 14.0}}
+SCENARIOS = {"apartments": {}, "buildings": {"size_m": 16.0, "geodesic_max_m": 14.0},
+             # an open area the size of the tracks' bounding box, its boundary as walls
+             "ethucy": {"furniture": 0, "geodesic_min_m": 3.0, "geodesic_max_m": 12.0}}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,9 +158,18 @@ class EnvConfig:
 
 
 def scenario_config(name: str, **scene_overrides) -> SceneConfig:
-    """The SceneConfig of a named scenario family, with overrides."""
-    if name not in SCENARIOS:
-        raise ValueError(f"--scenario must be one of {sorted(SCENARIOS)}; got {name!r}")
+    """The SceneConfig of a named scenario family, with overrides. ``ethucy:PATH`` replays the
+    pedestrians of one ETH/UCY-format track file (or a folder holding one) in an open area."""
+    if name.startswith("ethucy:"):
+        from envs.ethucy import load_replay
+
+        path = name.split(":", 1)[1]
+        rep = load_replay(path)
+        kw = dict(SCENARIOS["ethucy"], size_m=round(rep.size_m, 3), replay_path=path)
+        kw.update(scene_overrides)
+        return SceneConfig(scenario="ethucy", **kw)
+    if name not in SCENARIOS or name == "ethucy":
+        raise ValueError(f"--scenario must be one of apartments, buildings, ethucy:DIR; got {name!r}")
     kw = dict(SCENARIOS[name])
     kw.update(scene_overrides)
     return SceneConfig(scenario=name, **kw)

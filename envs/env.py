@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import contextlib
 import io
+from math import ceil as math_ceil
 
 import flax.struct
 import jax
@@ -21,7 +22,7 @@ from envs.config import EnvConfig
 from envs.episode import Episode, _coarse_factor, sample_episode
 from envs.floorplan import generate
 from envs.geometry import disk_clear, wrap_angle as _wrap
-from envs.humans import HumanState, init_humans, step_humans
+from envs.humans import HumanState, init_humans, replay_humans, step_humans
 from envs.raycast import render_depth
 
 __all__ = ["SimState", "SocialNavEnv", "STOP", "FORWARD", "LEFT", "RIGHT"]
@@ -52,14 +53,52 @@ class SocialNavEnv(Env):
     Args:
       cfg: EnvConfig.
       heights: optional float32[H, W] fixed floor plan (m); default: a new procedural plan
-        of ``cfg.scene.scenario`` per episode.
+        of ``cfg.scene.scenario`` per episode, or for ``ethucy`` the open area of the replayed
+        tracks (each episode then starts at a random time of the recording).
     """
 
     def __init__(self, cfg: EnvConfig = EnvConfig(), heights=None):
         self.cfg = cfg
         self.res = cfg.scene.resolution_m
+        self.replay = None
+        if cfg.scene.scenario == "ethucy":
+            from envs import ethucy
+
+            if heights is not None:
+                raise ValueError("--map cannot be combined with --scenario ethucy:DIR (the area comes from the tracks)")
+            rep = ethucy.load_replay(cfg.scene.replay_path)
+            heights = ethucy.open_area(cfg.scene.size_m, self.res, cfg.scene.wall_height_m)
+            self.replay = (jnp.asarray(rep.xy), jnp.asarray(rep.present))
+            # frames (0.4 s) per simulator step
+            self.frames_per_step = ethucy.sim_step_s(cfg.humans.step_m) / ethucy.FRAME_S
         self.fixed = None if heights is None else jnp.asarray(heights, jnp.float32)
         self.f = _coarse_factor(cfg)
+
+    def human_mask(self, sim) -> jax.Array:
+        """bool[N]: humans in the episode and in the scene now."""
+        return sim.ep.human_valid & sim.humans.present
+
+    def _replay_episode(self, key, ep: Episode) -> Episode:
+        """Pick a start time of the recording and the ``max_humans`` pedestrians present longest
+        in the episode's span; their positions interpolated to every simulator step."""
+        xy, present = self.replay
+        F, P = present.shape
+        N, T = ep.human_valid.shape[0], self.cfg.max_steps
+        span = int(math_ceil(T * self.frames_per_step)) + 2
+        t0 = jax.random.randint(key, (), 0, max(F - span, 1))
+        win = jax.lax.dynamic_slice(present, (t0, 0), (min(span, F), P))
+        count, idx = jax.lax.top_k(win.sum(0).astype(jnp.int32), min(N, P))
+        if N > P:
+            count = jnp.concatenate([count, jnp.zeros(N - P, count.dtype)])
+            idx = jnp.concatenate([idx, jnp.zeros(N - P, idx.dtype)])
+        u = t0 + jnp.arange(T + 1, dtype=jnp.float32) * self.frames_per_step
+        f0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, F - 1)
+        f1 = jnp.minimum(f0 + 1, F - 1)
+        w = (u - f0)[:, None, None]
+        a, b = xy[f0][:, idx], xy[f1][:, idx]  # [T + 1, N, 2]
+        on = present[f0][:, idx] & present[f1][:, idx]
+        valid = count > 0
+        return ep.replace(human_valid=valid, replay_xy=(1 - w) * a + w * b, replay_on=on & valid[None])
 
     # brax Env interface ---------------------------------------------------------------
     @property
@@ -79,7 +118,11 @@ class SocialNavEnv(Env):
         k_plan, k_ep, k_h, k_s = jax.random.split(rng, 4)
         heights = generate(k_plan, self.cfg.scene) if self.fixed is None else self.fixed
         ep = sample_episode(k_ep, heights, self.cfg, self.res)
-        hs = init_humans(k_h, ep, self.cfg)
+        if self.replay is not None:
+            ep = self._replay_episode(jax.random.fold_in(k_ep, 11), ep)
+            hs = replay_humans(ep, 0)
+        else:
+            hs = init_humans(k_h, ep, self.cfg)
         d0 = self._human_dist(ep.start[:2], hs, ep)
         sim = SimState(ep=ep, humans=hs, pose=ep.start, t=jnp.int32(0), done=jnp.bool_(False),
                        stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
@@ -100,7 +143,7 @@ class SocialNavEnv(Env):
     # simulation ---------------------------------------------------------------------------
     def _human_dist(self, xy, hs, ep):
         d = jnp.linalg.norm(hs.xy - xy[None, :], axis=-1)
-        return jnp.min(jnp.where(ep.human_valid, d, jnp.inf))
+        return jnp.min(jnp.where(ep.human_valid & hs.present, d, jnp.inf))
 
     def sim_step(self, sim: SimState, action) -> SimState:
         cfg, rc = self.cfg, self.cfg.robot
@@ -123,7 +166,10 @@ class SocialNavEnv(Env):
         xy = sim.pose[:2] + delta
         blocked = fwd & (moved < 0.6 * rc.forward_m)  # the released code's test (0.15 of 0.25 m)
         pose = jnp.array([xy[0], xy[1], th_new])
-        hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.f)
+        if self.replay is not None:
+            hs = replay_humans(sim.ep, sim.t + 1, sim.humans)
+        else:
+            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.f)
         dmin = self._human_dist(xy, hs, sim.ep)
         collided = dmin < rc.radius_m + cfg.humans.radius_m
         stopped = action == STOP
@@ -156,15 +202,15 @@ class SocialNavEnv(Env):
         c = jnp.clip(jnp.round(pts[..., 0] / self.res).astype(jnp.int32), 0, W - 1)
         r = jnp.clip(jnp.round(pts[..., 1] / self.res).astype(jnp.int32), 0, H - 1)
         clear = jnp.all(ep.heights[r, c] <= cfg.camera.height_m, axis=-1)
-        return in_fov & clear
+        return in_fov & clear & hs.present
 
     def observe(self, sim: SimState):
         cfg = self.cfg
         ep, hs = sim.ep, sim.humans
-        depth = render_depth(cfg.camera, ep.heights, self.res, sim.pose, hs.xy, ep.human_valid,
+        depth = render_depth(cfg.camera, ep.heights, self.res, sim.pose, hs.xy, ep.human_valid & hs.present,
                              cfg.humans.radius_m, cfg.humans.height_m,
                              key=jax.random.fold_in(sim.key, 7))
-        valid = ep.human_valid
+        valid = ep.human_valid & hs.present
         if cfg.humans_in_view_only:
             valid = valid & self.visible(sim)
         return {"depth": depth, "pose": sim.pose, "goal": ep.goal,

@@ -29,6 +29,8 @@ class Episode:
     human_wp: jax.Array  # [N, K, 2] waypoint positions, m
     human_fields: jax.Array  # [N, K, h, w] coarse route fields (coarse cells) toward each waypoint
     ok: jax.Array  # bool: every draw found a valid candidate
+    replay_xy: jax.Array  # [T + 1, N, 2] replayed pedestrians' positions per step ([1, N, 2] unused otherwise)
+    replay_on: jax.Array  # bool[T + 1, N] present at that step
 
 
 def _coarse_factor(cfg_env):
@@ -123,4 +125,5 @@ def sample_episode(key, heights, cfg_env, res: float):
     ok = found & jnp.all(hok | ~valid)
     return Episode(heights=heights, clear_m=clear, goal_field=goal_field, start=start, goal=goal,
                    geodesic_m=geodesic_m, human_valid=valid, human_speed=speed, human_wp=wp,
-                   human_fields=fields, ok=ok)
+                   human_fields=fields, ok=ok, replay_xy=jnp.zeros((1, N, 2), jnp.float32),
+                   replay_on=jnp.zeros((1, N), bool))

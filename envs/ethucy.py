@@ -16,6 +16,7 @@ __all__ = ["DATA_DIR", "FRAME_S", "Tracks", "read_tracks", "scene_files", "windo
 
 DATA_DIR = os.path.join(os.path.dirname(__file__), "data", "ethucy")
 FRAME_S = 0.4  # seconds between consecutive frames of the shared files
+FRAME_STEP = 10  # frame-id difference of consecutive frames
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,3 +97,63 @@ def windows(tr: Tracks, obs: int = 8, pred: int = 12, min_peds: int = 2):
     s_idx, p_idx = np.nonzero(full & keep[:, None])
     steps = s_idx[:, None] + np.arange(L)[None]
     return pos[steps, p_idx[:, None]], s_idx
+
+
+# ----------------------------------------------------------------------------- replayed crowds
+NOMINAL_WALK_MPS = 1.3  # preferred walking speed (m/s): a simulator step is human step_m / this
+
+
+def sim_step_s(human_step_m: float) -> float:
+    """Seconds one simulator step stands for: the time a human walking at 1.3 m/s takes for the
+    preset's human step (0.0833 m: 0.064 s)."""
+    return human_step_m / NOMINAL_WALK_MPS
+
+
+@dataclasses.dataclass(frozen=True)
+class Replay:
+    """One scene's tracks as a dense table on the frame grid, shifted into a square open area.
+
+    xy float32[F, P, 2] (m, scene frame: the area's corner at 0), present bool[F, P], size_m: the
+    area's edge (tracks' bounding box plus ``margin_m`` on each side)."""
+
+    name: str
+    xy: np.ndarray
+    present: np.ndarray
+    size_m: float
+
+
+def load_replay(path: str, margin_m: float = 1.0) -> Replay:
+    """A track file, or a folder holding exactly one, as a ``Replay``."""
+    if os.path.isdir(path):
+        files = scene_files(path)
+        if len(files) != 1:
+            raise ValueError(f"--scenario ethucy:DIR: DIR must hold exactly one track file; {path!r} holds {len(files)}")
+        name, path = files[0]
+    elif os.path.isfile(path):
+        name = os.path.splitext(os.path.basename(path))[0]
+    else:
+        raise ValueError(f"--scenario ethucy:DIR: no such file or folder {path!r}")
+    tr = read_tracks(path, name)
+    # on the frame-id grid (ids step by FRAME_STEP = 0.4 s): a gap in the ids is a gap in time
+    steps = np.diff(np.unique(tr.frame))
+    if len(steps) and np.any(steps % FRAME_STEP):
+        raise ValueError(f"{path}: frame ids must step by multiples of {FRAME_STEP}")
+    fi = (tr.frame - tr.frame.min()) // FRAME_STEP
+    peds = np.unique(tr.ped)
+    pi = np.searchsorted(peds, tr.ped)
+    frames = np.arange(fi.max() + 1)
+    lo = tr.xy.min(0) - margin_m
+    size = float((tr.xy.max(0) - lo + margin_m).max())
+    xy = np.zeros((len(frames), len(peds), 2), np.float32)
+    present = np.zeros((len(frames), len(peds)), bool)
+    xy[fi, pi] = tr.xy - lo
+    present[fi, pi] = True
+    return Replay(name=name, xy=xy, present=present, size_m=size)
+
+
+def open_area(size_m: float, res: float, wall_height_m: float = 2.5) -> np.ndarray:
+    """float32[n, n] heights: an empty square with its boundary as walls (two cells thick)."""
+    n = int(np.ceil(size_m / res))
+    h = np.zeros((n, n), np.float32)
+    h[:2] = h[-2:] = h[:, :2] = h[:, -2:] = wall_height_m
+    return h

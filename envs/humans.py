@@ -12,7 +12,7 @@ import jax.numpy as jnp
 
 from envs.geometry import disk_clear, wrap_angle as _wrap
 
-__all__ = ["HumanState", "init_humans", "step_humans"]
+__all__ = ["HumanState", "init_humans", "step_humans", "replay_humans"]
 
 _SUB = 3  # sub-steps per step: each moves at most about one coarse cell
 
@@ -25,6 +25,7 @@ class HumanState:
     stand: jax.Array  # int32[N] steps left standing
     waited: jax.Array  # int32[N] consecutive steps blocked by others
     finished: jax.Array  # bool[N] route done: stands still for the rest of the episode
+    present: jax.Array  # bool[N] in the scene now (replayed crowds: entered and not yet left)
 
 
 def init_humans(key, ep, cfg_env) -> HumanState:
@@ -34,7 +35,8 @@ def init_humans(key, ep, cfg_env) -> HumanState:
     d = ep.human_wp[:, 1] - xy
     stand = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     return HumanState(xy=xy, heading=jnp.arctan2(d[:, 1], d[:, 0]), target=jnp.ones(N, jnp.int32),
-                      stand=stand, waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool))
+                      stand=stand, waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool),
+                      present=ep.human_valid)
 
 
 def _cell_of(xy, cell_m, shape):
@@ -144,4 +146,22 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
     stand_new = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     stand = jnp.where(arrived & moving, stand_new, jnp.maximum(hs.stand - 1, 0))
     return HumanState(xy=xy, heading=heading, target=target, stand=stand,
-                      waited=jnp.where(reroute, 0, waited), finished=finished)
+                      waited=jnp.where(reroute, 0, waited), finished=finished, present=hs.present)
+
+
+def replay_humans(ep, t, prev: HumanState | None = None) -> HumanState:
+    """Replayed pedestrians at simulator step t: positions and presence from the episode's table
+    (``ep.replay_xy`` [T + 1, N, 2], ``ep.replay_on`` [T + 1, N]), headings from their motion
+    (kept while standing). They do not react to anyone."""
+    T1 = ep.replay_xy.shape[0]
+    t = jnp.clip(t, 0, T1 - 1)
+    xy = ep.replay_xy[t]
+    nxt = ep.replay_xy[jnp.minimum(t + 1, T1 - 1)]
+    d = jnp.where((t + 1 < T1), nxt - xy, xy - ep.replay_xy[jnp.maximum(t - 1, 0)])
+    moving = jnp.linalg.norm(d, axis=-1) > 1e-4
+    old = jnp.zeros(xy.shape[0]) if prev is None else prev.heading
+    heading = jnp.where(moving, jnp.arctan2(d[:, 1], d[:, 0]), old)
+    N = xy.shape[0]
+    return HumanState(xy=xy, heading=heading, target=jnp.zeros(N, jnp.int32), stand=jnp.zeros(N, jnp.int32),
+                      waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool),
+                      present=ep.replay_on[t] & ep.human_valid)

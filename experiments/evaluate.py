@@ -32,7 +32,9 @@ def build_env(args):
     if args.humans is not None and not 0 <= args.humans <= 16:
         raise ValueError(f"--humans must be in [0, 16]; got {args.humans}")
     hum = cfg.humans
-    if args.humans is not None:
+    if cfg.scene.scenario == "ethucy":  # replayed crowds: as many of the recording's pedestrians as fit
+        hum = dataclasses.replace(hum, max_humans=16 if args.humans is None else max(args.humans, 1), min_humans=0)
+    elif args.humans is not None:
         hum = dataclasses.replace(hum, fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
     if getattr(args, "humans_react", False):
         hum = dataclasses.replace(hum, react_to_robot=True)
@@ -195,7 +197,9 @@ def add_common(p):
     p.add_argument("--seeds", type=int, default=1, help="independent episode sets: seed, seed+1, ...")
     p.add_argument("--preset", default="socialnav_map",
                    help="benchmark preset: socialnav_map, falcon, falcon2024 or fast_crowd (README: Presets)")
-    p.add_argument("--scenario", default="apartments", help="apartments or buildings")
+    p.add_argument("--scenario", default="apartments",
+                   help="apartments, buildings, or ethucy:DIR (the pedestrians of DIR's track file replayed "
+                        "in an open area; e.g. ethucy:envs/data/ethucy/zara1)")
     p.add_argument("--map", default=None, help="floor plan file: PNG (dark = wall) or .npy bool (True = wall)")
     p.add_argument("--map-resolution", type=float, default=0.05, help="metres per cell of --map")
     p.add_argument("--humans", type=int, default=None, help="humans per episode (default: by free area, 2-6)")

@@ -20,9 +20,8 @@ import numpy as np
 
 from envs import ethucy
 
-NOMINAL_WALK_MPS = 1.3  # preferred walking speed (m/s) that ties a simulator step to seconds
 HUMAN_STEP_M = 0.0833  # the presets' human step (m per simulator step), HumanConfig.step_m
-SIM_STEP_S = HUMAN_STEP_M / NOMINAL_WALK_MPS
+SIM_STEP_S = ethucy.sim_step_s(HUMAN_STEP_M)  # at ethucy.NOMINAL_WALK_MPS
 ALPHA_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 FIT_STEPS = 400
 

@@ -40,7 +40,7 @@ def record_episode(env, method: str, key, hyper=None):
     while True:
         sim = st.pipeline_state
         fr = {"pose": np.asarray(sim.pose), "humans": np.asarray(sim.humans.xy),
-              "valid": np.asarray(sim.ep.human_valid), "depth": np.asarray(st.obs["depth"]), "t": int(sim.t)}
+              "valid": np.asarray(sim.ep.human_valid & sim.humans.present), "depth": np.asarray(st.obs["depth"]), "t": int(sim.t)}
         hist.append(fr["humans"])
         if bool(sim.done):
             if frames:  # the last frame keeps the last plan (the policy does not act any more)

@@ -83,7 +83,8 @@ def _walkers(env, routes, heading, speed=0.09):
     hd = np.where(np.isnan(heading), np.arctan2(d[:, 1], d[:, 0]), heading).astype(np.float32)
     hs = HumanState(xy=jnp.asarray(wp[:, 0]), heading=jnp.asarray(hd),
                     target=jnp.ones(N, jnp.int32), stand=jnp.zeros(N, jnp.int32),
-                    waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool))
+                    waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool),
+                    present=ep.human_valid)
     return ep, hs
 
 

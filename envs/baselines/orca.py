@@ -196,7 +196,7 @@ def orca(res: float, robot_radius: float, human_radius: float, max_speed: float,
     def act(params, st, obs, sim):
         pose, goal = obs["pose"], obs["goal"]
         hxy = sim.humans.xy
-        valid = sim.ep.human_valid & (jnp.linalg.norm(hxy - pose[None, :2], axis=-1) <= cfg.neighbor_dist_m)
+        valid = sim.ep.human_valid & sim.humans.present & (jnp.linalg.norm(hxy - pose[None, :2], axis=-1) <= cfg.neighbor_dist_m)
         vel = pose[:2] - st["prev_pose"][:2]
         hvel = hxy - st["prev_h"]
         stg, no_path = path_target(st["field"], pose, goal, res)

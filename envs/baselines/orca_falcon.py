@@ -56,7 +56,7 @@ def orca_falcon(res: float, robot_radius: float, step_m: float, turn_deg: float,
         hxy = sim.humans.xy
         stg, no_path = path_target(st["field"], pose, goal, res)
         path_heading = jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0])
-        target, _ = blend_heading(pose, st["last"] == FORWARD, hxy, hxy - st["prev_h"], sim.ep.human_valid,
+        target, _ = blend_heading(pose, st["last"] == FORWARD, hxy, hxy - st["prev_h"], sim.ep.human_valid & sim.humans.present,
                                   path_heading, step_m)
         err = _wrap(target - pose[2])
         a = jnp.where(jnp.abs(err) < tol, FORWARD, jnp.where(err > 0, LEFT, RIGHT))

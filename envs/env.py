@@ -80,25 +80,36 @@ class SocialNavEnv(Env):
 
     def _replay_episode(self, key, ep: Episode) -> Episode:
         """Pick a start time of the recording and the ``max_humans`` pedestrians present longest
-        in the episode's span; their positions interpolated to every simulator step."""
+        in the episode's span; their positions interpolated to every simulator step. Of 8 random
+        start times the first keeps every pedestrian 1 m clear of the robot's start for the first
+        10 steps (none walks into it at once); failing that, the one with the largest clearance."""
         xy, present = self.replay
         F, P = present.shape
         N, T = ep.human_valid.shape[0], self.cfg.max_steps
         span = int(math_ceil(T * self.frames_per_step)) + 2
-        t0 = jax.random.randint(key, (), 0, max(F - span, 1))
-        win = jax.lax.dynamic_slice(present, (t0, 0), (min(span, F), P))
-        count, idx = jax.lax.top_k(win.sum(0).astype(jnp.int32), min(N, P))
-        if N > P:
-            count = jnp.concatenate([count, jnp.zeros(N - P, count.dtype)])
-            idx = jnp.concatenate([idx, jnp.zeros(N - P, idx.dtype)])
-        u = t0 + jnp.arange(T + 1, dtype=jnp.float32) * self.frames_per_step
-        f0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, F - 1)
-        f1 = jnp.minimum(f0 + 1, F - 1)
-        w = (u - f0)[:, None, None]
-        a, b = xy[f0][:, idx], xy[f1][:, idx]  # [T + 1, N, 2]
-        on = present[f0][:, idx] & present[f1][:, idx]
-        valid = count > 0
-        return ep.replace(human_valid=valid, replay_xy=(1 - w) * a + w * b, replay_on=on & valid[None])
+
+        def candidate(k):
+            t0 = jax.random.randint(k, (), 0, max(F - span, 1))
+            win = jax.lax.dynamic_slice(present, (t0, 0), (min(span, F), P))
+            count, idx = jax.lax.top_k(win.sum(0).astype(jnp.int32), min(N, P))
+            if N > P:
+                count = jnp.concatenate([count, jnp.zeros(N - P, count.dtype)])
+                idx = jnp.concatenate([idx, jnp.zeros(N - P, idx.dtype)])
+            u = t0 + jnp.arange(T + 1, dtype=jnp.float32) * self.frames_per_step
+            f0 = jnp.clip(jnp.floor(u).astype(jnp.int32), 0, F - 1)
+            f1 = jnp.minimum(f0 + 1, F - 1)
+            w = (u - f0)[:, None, None]
+            a, b = xy[f0][:, idx], xy[f1][:, idx]  # [T + 1, N, 2]
+            valid = count > 0
+            on = present[f0][:, idx] & present[f1][:, idx] & valid[None]
+            pos = (1 - w) * a + w * b
+            d = jnp.linalg.norm(pos[:10] - ep.start[None, None, :2], axis=-1)
+            return valid, pos, on, jnp.min(jnp.where(on[:10], d, jnp.inf))
+
+        valid, pos, on, clear = jax.vmap(candidate)(jax.random.split(key, 8))
+        ok = clear >= 1.0
+        j = jnp.where(jnp.any(ok), jnp.argmax(ok), jnp.argmax(clear))
+        return ep.replace(human_valid=valid[j], replay_xy=pos[j], replay_on=on[j])
 
     # brax Env interface ---------------------------------------------------------------
     @property

@@ -13,6 +13,7 @@ weighted equally, scored on the held-out one.
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 
@@ -68,9 +69,11 @@ def predict(method: str, obs_xy, pred_len: int, p: dict):
     p_orient = jnp.where(moving[:, None, None], p_orient, xy[:, None])  # no heading when standing: stay
     if method == "orientation":
         return p_orient
-    n = int(p.get("n", obs_xy.shape[1]))
-    hist = obs_xy[:, -n:]
-    p_hist, ok = pr.history_prediction(hist, jnp.ones((P, n), bool), pred_len)
+    # the last n observed points: a validity mask, so that n can be traced (one compile for all n)
+    n_obs = obs_xy.shape[1]
+    n = p.get("n", n_obs)
+    valid = jnp.broadcast_to(jnp.arange(n_obs) >= n_obs - n, (P, n_obs))
+    p_hist, ok = pr.history_prediction(obs_xy, valid, pred_len)
     if method == "history":
         return p_hist
     if method == "fusion":
@@ -112,38 +115,45 @@ def fit(method: str, train: list, pred_len: int, init: dict, fixed: dict | None 
         lr: float = 0.05):
     """Adam on the mean over training scenes of each scene's ADE; returns (params, training ADE).
 
-    ``train``: list of (obs [P, obs, 2], fut [P, pred, 2]) arrays, one per scene."""
-    import jax
+    ``train``: list of (obs [P, obs, 2], fut [P, pred, 2]) arrays, one per scene. ``fixed``
+    parameters are traced too, so fits that differ only in them share one compiled program."""
     import jax.numpy as jnp
-    import optax
 
     fixed = dict(fixed or {})
-    names = sorted(init)
+    names = tuple(sorted(init))
     u0 = {k: jnp.float32(_to_u(k, init[k])) for k in names}
-    data = [(jnp.asarray(o, jnp.float32), jnp.asarray(f, jnp.float32)) for o, f in train]
+    data = tuple((jnp.asarray(o, jnp.float32), jnp.asarray(f, jnp.float32)) for o, f in train)
+    run = _runner(method, pred_len, names, tuple(sorted(fixed)), int(steps), float(lr))
+    u, final = run(u0, {k: jnp.float32(v) for k, v in fixed.items()}, data)
+    params = {k: float(_from_u(k, u[k])) for k in names} | fixed
+    if not np.isfinite(float(final)):
+        raise ValueError(f"fit of {method} diverged (non-finite ADE)")
+    return params, float(final)
 
-    def loss(u):
-        p = {k: _from_u(k, u[k]) for k in names} | fixed
+
+@functools.lru_cache(maxsize=32)
+def _runner(method, pred_len, names, fixed_names, steps, lr):
+    import jax
+    import optax
+
+    def loss(u, fixed, data):
+        p = {k: _from_u(k, u[k]) for k in names} | dict(fixed)
         return sum(errors(predict(method, o, pred_len, p), f, 1e-12)[0] for o, f in data) / len(data)
 
     opt = optax.adam(lr)
 
     @jax.jit
-    def run(u):
+    def run(u, fixed, data):
         def body(carry, _):
             u, s = carry
-            val, g = jax.value_and_grad(loss)(u)
+            val, g = jax.value_and_grad(loss)(u, fixed, data)
             upd, s = opt.update(g, s, u)
             return (optax.apply_updates(u, upd), s), val
 
-        (u, _), hist = jax.lax.scan(body, (u, opt.init(u)), None, length=steps)
-        return u, loss(u)
+        (u, _), _ = jax.lax.scan(body, (u, opt.init(u)), None, length=steps)
+        return u, loss(u, fixed, data)
 
-    u, final = run(u0)
-    params = {k: float(_from_u(k, u[k])) for k in names} | fixed
-    if not np.isfinite(float(final)):
-        raise ValueError(f"fit of {method} diverged (non-finite ADE)")
-    return params, float(final)
+    return run
 
 
 def fit_fusion(train, obs_len, pred_len, defaults):

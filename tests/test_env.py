@@ -249,7 +249,7 @@ def test_visibility_respects_fov_range_and_walls(env):
     xy = jnp.array([[3.0, 3.0], [2.0, 4.5], [5.0, 3.0]])  # ahead; to the side (out of view); behind the wall
     vis = lambda hm, pose, xy: np.asarray(env.visible(sim.replace(  # noqa: E731
         ep=sim.ep.replace(heights=hm, human_valid=jnp.ones(len(xy), bool)), pose=pose,
-        humans=sim.humans.replace(xy=xy))))
+        humans=sim.humans.replace(xy=xy, present=jnp.ones(len(xy), bool)))))
     np.testing.assert_array_equal(vis(hm, pose, xy), [True, False, False])
     # range (camera.max_depth_m = 5 m), on an open floor: 4.8 m ahead seen, 5.3 m ahead not
     assert env.cfg.camera.max_depth_m == 5.0

@@ -10,7 +10,7 @@ import pathlib
 
 import numpy as np
 
-from experiments.methods import _policy_static, method_registry  # noqa: F401  (render, bench, sweep use it from here)
+from experiments.methods import _policy_static, method_registry
 from experiments.progress import Progress
 from experiments.stats import METRICS
 
@@ -87,7 +87,7 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
 
 
 def _save(path, chunks, env):
-    cat = lambda k: np.concatenate([c[k] for c in chunks])  # noqa: E731
+    cat = lambda k: np.concatenate([c[k] for c in chunks])
     tmp = pathlib.Path(str(path) + ".tmp.npz")
     np.savez_compressed(
         tmp, occupancy=cat("occupancy"), resolution_m=np.float32(env.res),

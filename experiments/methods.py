@@ -6,7 +6,7 @@ Baselines come from ``envs.baselines.REGISTRY``; SocialNav-Map and its variants
 
 from __future__ import annotations
 
-__all__ = ["socialnav_map", "method_registry"]
+__all__ = ["method_registry", "socialnav_map"]
 
 
 def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):

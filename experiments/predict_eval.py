@@ -185,7 +185,7 @@ def load(data_dir: str, obs: int, pred: int):
     for name, path in ethucy.scene_files(data_dir):
         xy, w = ethucy.windows(ethucy.read_tracks(path, name), obs, pred)
         if len(xy):
-            scenes.append((name, xy[:, :obs], xy[:, obs:], int(len(np.unique(w)))))
+            scenes.append((name, xy[:, :obs], xy[:, obs:], len(np.unique(w))))
     if not scenes:
         raise ValueError(f"--data: no scene under {data_dir!r} has a window of {obs + pred} frames "
                          "with two pedestrians present throughout")
@@ -205,7 +205,7 @@ def evaluate_all(scenes, obs: int, pred: int, fit_steps: int = FIT_STEPS, on_pro
             a, fd = errors(predict(method, jnp.asarray(o, jnp.float32), pred, p), jnp.asarray(f, jnp.float32))
             table[name][sc] = {"ADE": float(a), "FDE": float(fd)}
 
-    same = lambda p: [p] * len(scenes)  # noqa: E731
+    same = lambda p: [p] * len(scenes)
     score("cvm", "cvm", same({}))
     score("history", "history", same({"n": defaults["n"]}))
     score("orientation", "orientation", same({"d_step": defaults["d_step"]}))
@@ -288,7 +288,7 @@ def run(args):
     methods = summarise(table, scenes)
     result = {"windows": int(sum(len(s[1]) for s in scenes)), "obs": args.obs, "pred": args.pred,
               "frame_s": ethucy.FRAME_S, "sim_step_s": SIM_STEP_S,
-              "scenes": {s[0]: {"windows": int(len(s[1])), "frame_windows": s[3]} for s in scenes},
+              "scenes": {s[0]: {"windows": len(s[1]), "frame_windows": s[3]} for s in scenes},
               "methods": methods, "fits": fits}
     if len(scenes) >= 2:
         result["velocity_all_scenes"] = fit_all(scenes, args.obs, args.pred, args.fit_steps)

@@ -236,7 +236,7 @@ def test_orca_falcon_blend_closed_form():
     from envs.baselines.orca_falcon import blend_heading
 
     pose = jnp.array([0.0, 0.0, 0.0])
-    one = lambda xy, ph, last=True: blend_heading(pose, jnp.bool_(last), jnp.array([xy]), jnp.zeros((1, 2)),  # noqa: E731
+    one = lambda xy, ph, last=True: blend_heading(pose, jnp.bool_(last), jnp.array([xy]), jnp.zeros((1, 2)),
                                                   jnp.array([True]), jnp.float32(ph), 0.208)
     # a standing human 1 m ahead: v = (0.208, 0) + (0.208 - 0.1, 0), clipped to one step: heading 0
     t, active = one([1.0, 0.0], math.pi / 2)

@@ -13,9 +13,10 @@ Adding a baseline: one module here with ``make(env) -> Policy``, one line in ``R
 from __future__ import annotations
 
 import importlib
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
-__all__ = ["Policy", "static_fn", "REGISTRY", "make"]
+__all__ = ["REGISTRY", "Policy", "make", "static_fn"]
 
 
 class Policy(NamedTuple):

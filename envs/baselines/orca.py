@@ -25,7 +25,7 @@ from envs.baselines import Policy
 from envs.baselines.astar import path_field, path_target
 from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap
 
-__all__ = ["ORCAConfig", "orca_lines", "linear_program2", "linear_program3", "solve", "orca", "make"]
+__all__ = ["ORCAConfig", "linear_program2", "linear_program3", "make", "orca", "orca_lines", "solve"]
 
 EPS = 1e-5
 

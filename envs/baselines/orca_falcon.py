@@ -23,7 +23,7 @@ from envs.baselines import Policy
 from envs.baselines.astar import path_field, path_target
 from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap
 
-__all__ = ["orca_falcon", "blend_heading", "make"]
+__all__ = ["blend_heading", "make", "orca_falcon"]
 
 
 def blend_heading(pose, last_forward, hxy, hvel, valid, path_heading, step_m: float, combined_m: float = 0.6,

@@ -74,10 +74,6 @@ class SocialNavEnv(Env):
         self.fixed = None if heights is None else jnp.asarray(heights, jnp.float32)
         self.f = _coarse_factor(cfg)
 
-    def human_mask(self, sim) -> jax.Array:
-        """bool[N]: humans in the episode and in the scene now."""
-        return sim.ep.human_valid & sim.humans.present
-
     def _replay_episode(self, key, ep: Episode) -> Episode:
         """Pick a start time of the recording and the ``max_humans`` pedestrians present longest
         in the episode's span; their positions interpolated to every simulator step. Of 8 random

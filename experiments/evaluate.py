@@ -139,7 +139,7 @@ def run_evaluation(args, methods, label: str = "evaluate"):
     raw = {m: {k: np.concatenate([r[m][1][k] for r in per_seed]) for k in ("ok", "redraws")} for m in methods}
     summary = {}
     for m in methods:
-        summary[m] = {k: stats.summarise(per[m][k], seed_of) for k in METRICS + EXTRA}
+        summary[m] = {k: summarise_metric(k, per[m][k], seed_of) for k in METRICS + EXTRA}
         summary[m]["valid_episode_fraction"] = float(raw[m]["ok"].mean())
         summary[m]["redrawn_episodes"] = int((raw[m]["redraws"] > 0).sum())
     ref = getattr(args, "paired_with", None)
@@ -177,6 +177,21 @@ def run(args) -> int:
     check_common(args, methods)
     run_evaluation(args, methods)
     return 0
+
+
+def summarise_metric(name, x, seed_of) -> dict:
+    """``stats.summarise``, except that ``min_human_m`` is summarised over the episodes that had a
+    human at some step (it is +inf in the others: no humans, or a replayed crowd that never came);
+    ``episodes`` says how many. No NaN or infinity reaches results.json."""
+    from experiments import stats
+
+    if name != "min_human_m":
+        return stats.summarise(x, seed_of)
+    x, seed_of = np.asarray(x, np.float64), np.asarray(seed_of)
+    fin = np.isfinite(x)
+    if not fin.any():
+        return {"mean": None, "episodes": 0}
+    return stats.summarise(x[fin], seed_of[fin]) | {"episodes": int(fin.sum())}
 
 
 def episodes_csv(per, raw, seed_of, episodes: int) -> str:

@@ -171,3 +171,18 @@ def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):
     r = json.loads((b / "results.json").read_text())
     assert r["scenario"]["name"] == "buildings" and r["scenario"]["config"]["scene"]["size_m"] == 16.0
     assert "orca_falcon" in r["methods"]
+
+
+def test_min_human_distance_is_summarised_over_episodes_with_humans_only():
+    import math
+
+    from experiments.evaluate import summarise_metric
+
+    x = np.array([1.0, np.inf, 3.0, np.inf])
+    seeds = np.array([0, 0, 1, 1])
+    s = summarise_metric("min_human_m", x, seeds)
+    assert s["mean"] == 2.0 and s["episodes"] == 2 and s["seed_means"] == [1.0, 3.0]
+    assert all(math.isfinite(v) for v in s["ci95"] + s["boot95"])
+    assert summarise_metric("min_human_m", np.full(3, np.inf), np.zeros(3)) == {"mean": None, "episodes": 0}
+    # no NaN/Infinity in JSON
+    json.dumps(s, allow_nan=False)

@@ -99,6 +99,7 @@ def _device_program(env, policy, record: bool, n_slots: int):
             N = sim.humans.xy.shape[0]
             rec = {"robot": jnp.zeros((T + 1, 3), jnp.float32).at[0].set(sim.pose),
                    "humans": jnp.zeros((T + 1, N, 3), jnp.float32).at[0].set(_hxyh(sim)),
+                   "present": jnp.zeros((T + 1, N), bool).at[0].set(sim.humans.present),
                    "actions": jnp.full((T,), -1, jnp.int32)}
         return _Slot(state=st, pstate=ps, idx=jnp.int32(idx), active=jnp.bool_(active),
                      redraws=redraws, rec=rec)
@@ -113,6 +114,7 @@ def _device_program(env, policy, record: bool, n_slots: int):
             s2 = st2.pipeline_state
             rec = {"robot": rec["robot"].at[sim.t + 1].set(s2.pose),
                    "humans": rec["humans"].at[sim.t + 1].set(_hxyh(s2)),
+                   "present": rec["present"].at[sim.t + 1].set(s2.humans.present),
                    "actions": rec["actions"].at[sim.t].set(a)}
         return s.replace(state=st2, pstate=ps, rec=rec)
 

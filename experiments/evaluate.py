@@ -92,7 +92,7 @@ def _save(path, chunks, env):
     np.savez_compressed(
         tmp, occupancy=cat("occupancy"), resolution_m=np.float32(env.res),
         origin_m=np.zeros(2, np.float32), start=cat("start"), goal=cat("goal"),
-        geodesic_m=cat("geodesic_m"), robot=cat("robot"), humans=cat("humans"),
+        geodesic_m=cat("geodesic_m"), robot=cat("robot"), humans=cat("humans"), human_present=cat("present"),
         human_valid=cat("human_valid"), steps=cat("steps"), actions=cat("actions"),
         success=cat("success"), human_collision=cat("collided"))
     os.replace(tmp, path)

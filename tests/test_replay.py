@@ -90,8 +90,14 @@ def test_evaluate_runs_on_a_replayed_crowd(tmp_path):
 
     out = tmp_path / "r"
     assert main(["evaluate", "--methods", "astar", "--episodes", "2", "--scenario",
-                 f"ethucy:{ethucy.DATA_DIR}/zara1", "--out", str(out)]) == 0
+                 f"ethucy:{ethucy.DATA_DIR}/zara1", "--out", str(out), "--save-episodes"]) == 0
     r = json.loads((out / "results.json").read_text())
     assert r["scenario"]["config"]["scene"]["scenario"] == "ethucy"
+    assert "NaN" not in (out / "results.json").read_text()
+    ep = np.load(out / "episodes-astar.npz")
+    pres, valid, steps = ep["human_present"], ep["human_valid"], ep["steps"]
+    assert pres.shape == ep["humans"].shape[:3] and pres.shape[2] == 16
+    assert not (pres & ~valid[:, None]).any()  # only the episode's pedestrians are ever present
+    assert pres[:, 0].sum() >= 1  # someone is in the plaza at the start
     assert main(["evaluate", "--methods", "astar", "--scenario", "ethucy:/nonexistent", "--out", str(out)]) == 2
     assert main(["evaluate", "--methods", "astar", "--scenario", f"ethucy:{ethucy.DATA_DIR}", "--out", str(out)]) == 2

@@ -83,7 +83,7 @@ def run_compare(env, cfg, act, keys, sync=True):
                 "field_diff": float(np.abs(jf - rf)[both].max()) if both.any() else 0.0,
                 "stg": np.asarray(info["stg"]), "ref_stg": rinfo["stg"], "jf": jf, "rf": rf,
                 "has_path": bool(info["has_path"]), "near": dist_goal <= 2 * c.ring_outer_cells * c.resolution_m,
-                "agent": None, "pose": pose, "start": ref.start, "humans": int(obs["humans_valid"].sum()),
+                "pose": pose, "start": ref.start, "humans": int(obs["humans_valid"].sum()),
                 "dynamic_any": bool(np.asarray(info["dynamic"]).any()),
                 # the state each leaves for the next step
                 "state_same": (np.array_equal(np.asarray(st.static), ref.static)

@@ -54,9 +54,3 @@ def make(name: str, env) -> Policy:
         raise ValueError(f"unknown baseline {name!r}; allowed: {sorted(REGISTRY)}")
     return importlib.import_module(f"envs.baselines.{REGISTRY[name]}").make(env)
 
-
-def astar(*a, **kw):
-    """``envs.baselines.astar.astar`` (kept importable from here)."""
-    from envs.baselines.astar import astar as _astar
-
-    return _astar(*a, **kw)

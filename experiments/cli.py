@@ -16,8 +16,24 @@ def _use_both_cores():
         os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {flag}={n}").strip()
 
 
+def _quiet_xla():
+    # Must happen before jax is imported. Loading a program from the compile cache makes XLA:CPU log
+    # three harmless lines (a feature-name mismatch, "+prefer-no-gather") at ERROR level; the
+    # C++ log threshold hides them. Python errors are unaffected; set TF_CPP_MIN_LOG_LEVEL=0 to
+    # see XLA's logs again.
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    from experiments import ablation, bench, evaluate, predict_eval, render, sweep
+    from experiments import (
+        ablation,
+        bench,
+        evaluate,
+        predict_eval,
+        render,
+        sweep,
+        train_ppo,
+    )
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
     sub = p.add_subparsers(dest="command", required=True)
@@ -27,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_parser(sub)
     render.add_parser(sub)
     predict_eval.add_parser(sub)
+    train_ppo.add_parser(sub)
     return p
 
 
@@ -44,6 +61,7 @@ def _compilation_cache():
 
 def main(argv=None) -> int:
     _use_both_cores()
+    _quiet_xla()
     _compilation_cache()
     parser = build_parser()
     args = parser.parse_args(argv)

@@ -6,7 +6,7 @@ Baselines come from ``envs.baselines.REGISTRY``; SocialNav-Map and its variants
 
 from __future__ import annotations
 
-__all__ = ["method_registry", "socialnav_map"]
+__all__ = ["PPO_METHODS", "method_registry", "parse_params", "socialnav_map"]
 
 
 def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):
@@ -32,12 +32,38 @@ def _policy_static(env):
     return PolicyConfig.for_env(env.cfg)
 
 
-def method_registry():
-    """Name -> factory(env, hyper=None) -> Policy."""
+PPO_METHODS = ("ppo", "ppo_proximity")
+
+
+def parse_params(values, methods) -> dict:
+    """``--params`` values (``DIR`` for every PPO method listed, or ``METHOD=DIR``) -> {method: DIR}."""
+    out = {}
+    for v in values or []:
+        name, sep, path = v.partition("=")
+        targets = [name] if sep else [m for m in methods if m in PPO_METHODS]
+        if not sep:
+            path = v
+        if sep and name not in PPO_METHODS:
+            raise ValueError(f"--params METHOD=DIR: METHOD must be one of {list(PPO_METHODS)}; got {name!r}")
+        if not targets:
+            raise ValueError(f"--params {v!r}: no PPO method ({', '.join(PPO_METHODS)}) in --methods")
+        for t in targets:
+            out[t] = path
+    return out
+
+
+def method_registry(params: dict | None = None):
+    """Name -> factory(env, hyper=None) -> Policy. ``params``: {PPO method: params folder}
+    (default: the shipped params)."""
     from envs import baselines
     from sncore.policy import VARIANTS
 
-    reg = {name: (lambda n: lambda env, hyper=None: baselines.make(n, env))(name) for name in baselines.REGISTRY}
+    params = params or {}
+
+    def baseline(n):
+        return lambda env, hyper=None: baselines.make(n, env, **({"path": params[n]} if n in params else {}))
+
+    reg = {name: baseline(name) for name in baselines.REGISTRY}
     for name in VARIANTS:
         reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(_policy_static(env), hyper, v))(name)
     return reg

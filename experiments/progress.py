@@ -8,8 +8,9 @@ import sys
 class Progress:
     """``with Progress(total, "label") as p: p.update(n)`` or ``p.set(done_so_far)``."""
 
-    def __init__(self, total: int, label: str = "", stream=None):
+    def __init__(self, total: int, label: str = "", stream=None, unit: str = "ep"):
         self.total = max(int(total), 1)
+        self.unit = unit
         self.label = label
         self.stream = stream or sys.stderr
         self.done = 0
@@ -18,7 +19,7 @@ class Progress:
     def __enter__(self):
         from tqdm.auto import tqdm
 
-        self._bar = tqdm(total=self.total, desc=self.label, file=self.stream, unit="ep", dynamic_ncols=True,
+        self._bar = tqdm(total=self.total, desc=self.label, file=self.stream, unit=self.unit, unit_scale=self.unit != "ep", dynamic_ncols=True,
                          mininterval=0.2)
         return self
 

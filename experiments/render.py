@@ -16,7 +16,7 @@ import shutil
 import numpy as np
 
 
-def record_episode(env, method: str, key, hyper=None):
+def record_episode(env, method: str, key, hyper=None, params=None):
     """Step one episode in Python (jitted stages) and keep what the frames need."""
     import jax
 
@@ -25,7 +25,7 @@ def record_episode(env, method: str, key, hyper=None):
     from sncore import policy as snm
     from sncore.coords import map_to_world
 
-    pol = method_registry()[method](env, hyper)
+    pol = method_registry(params)[method](env, hyper)
     snm_cfg = pol.params if method.startswith("socialnav_map") else None
     st, _ = jax.jit(lambda k: _reset(env, k))(key)
     step = jax.jit(env.step)
@@ -187,6 +187,7 @@ def run(args) -> int:
     import jax
 
     from experiments.evaluate import build_env, method_registry
+    from experiments.methods import parse_params
     from sncore.config import PolicyConfig, parse_set
 
     if args.method not in method_registry():
@@ -200,7 +201,7 @@ def run(args) -> int:
     hyper = parse_set(args.set).validate(PolicyConfig())
     env = build_env(args)
     key = jax.random.fold_in(jax.random.PRNGKey(args.seed), args.episode)  # as snmap evaluate
-    rec = record_episode(env, args.method, key, hyper)
+    rec = record_episode(env, args.method, key, hyper, parse_params(args.params, [args.method]))
     pathlib.Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     n = write_movie(rec, args.out, fps=args.fps, every=args.every)
     m = rec["metrics"]
@@ -226,4 +227,6 @@ def add_parser(sub):
     p.add_argument("--humans-react", action="store_true")
     p.add_argument("--humans-in-view", action="store_true")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE")
+    p.add_argument("--params", action="append", default=[], metavar="DIR|METHOD=DIR",
+                   help="trained PPO params for --method ppo / ppo_proximity (default: the shipped ones)")
     p.set_defaults(func=run)

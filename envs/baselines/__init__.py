@@ -26,31 +26,39 @@ class Policy(NamedTuple):
 
 
 class static_fn:
-    """Hashable wrapper so equal policies share a compiled rollout (keyed by code and config)."""
+    """Hashable wrapper so equal policies share a compiled rollout: keyed by the function's code
+    and ``key``, which must name whatever static configuration its closure holds (two closures
+    of the same code with different ``key`` compile separately)."""
 
-    def __init__(self, fn):
+    def __init__(self, fn, key=None):
         self.fn = fn
+        self.key = key
 
     def __call__(self, *a):
         return self.fn(*a)
 
     def __hash__(self):
-        return hash(self.fn.__code__)
+        return hash((self.fn.__code__, self.key))
 
     def __eq__(self, other):
-        return isinstance(other, static_fn) and self.fn.__code__ == other.fn.__code__
+        return isinstance(other, static_fn) and (self.fn.__code__, self.key) == (other.fn.__code__, other.key)
 
 
-# method name -> module under envs.baselines (its ``make(env)`` builds the policy)
+# method name -> module under envs.baselines (its ``make(env)`` builds the policy; ``module:factory``
+# names another factory of that module)
 REGISTRY = {
     "astar": "astar",
     "orca": "orca",
     "orca_falcon": "orca_falcon",
+    "ppo": "ppo",
+    "ppo_proximity": "ppo:make_proximity",
 }
 
 
-def make(name: str, env) -> Policy:
+def make(name: str, env, **kw) -> Policy:
+    """Build baseline ``name`` for ``env``; ``kw`` go to its factory (``ppo``: ``path``)."""
     if name not in REGISTRY:
         raise ValueError(f"unknown baseline {name!r}; allowed: {sorted(REGISTRY)}")
-    return importlib.import_module(f"envs.baselines.{REGISTRY[name]}").make(env)
+    module, _, factory = REGISTRY[name].partition(":")
+    return getattr(importlib.import_module(f"envs.baselines.{module}"), factory or "make")(env, **kw)
 

@@ -10,7 +10,7 @@ import pathlib
 
 import numpy as np
 
-from experiments.methods import _policy_static, method_registry
+from experiments.methods import _policy_static, method_registry, parse_params
 from experiments.progress import Progress
 from experiments.stats import METRICS
 
@@ -65,25 +65,79 @@ def episode_keys(seed: int, episodes: int):
     return jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(seed), i))(np.arange(episodes))
 
 
-def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None, tag: str = ""):
+def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None, tag: str = "",
+             params=None, points_dir=None, fingerprint: str = ""):
     """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics.
 
     ``batch`` episodes are in flight at a time; a finished one hands its slot to the next.
-    Returns {method: (per-episode metrics, raw results)}."""
+    ``params``: {PPO method: params folder}. With ``points_dir``, each finished (method, seed) is
+    written there as it lands (named with ``fingerprint``, a digest of everything that decides
+    the result) and a rerun loads it instead of running it again (not with ``save_dir``: the
+    trajectories are not kept). Returns {method: (per-episode metrics, raw results)}."""
     from envs.rollout import run_episodes
 
-    reg = method_registry()
+    reg = method_registry(params)
     keys = episode_keys(seed, episodes)
     results = {}
     for name in methods:
+        point = None
+        if points_dir is not None and save_dir is None:
+            fp = fingerprint + _params_digest(name, params)
+            point = pathlib.Path(points_dir) / f"{name.replace('/', '_')}-seed{seed}-{fp}.npz"
+            if point.exists():
+                with np.load(point) as z:
+                    out = {"metrics": {k[2:]: z[k] for k in z.files if k.startswith("m_")},
+                           **{k[2:]: z[k] for k in z.files if k.startswith("r_")}}
+                print(f"{name} seed {seed}: {episodes} episodes loaded from {point}")
+                results[name] = (out["metrics"], out)
+                continue
         policy = reg[name](env, hyper)
         with Progress(episodes, f"{name} seed {seed}") as bar:
             out = run_episodes(env, policy, keys, slots=batch, record=save_dir is not None,
                                on_progress=bar.set)
         results[name] = (out["metrics"], out)
+        if point is not None:
+            point.parent.mkdir(parents=True, exist_ok=True)
+            tmp = point.with_name(point.stem + ".tmp.npz")
+            np.savez(tmp, **{f"m_{k}": np.asarray(v) for k, v in out["metrics"].items()},
+                     **{f"r_{k}": np.asarray(out[k]) for k in ("ok", "redraws")})
+            os.replace(tmp, point)
         if save_dir is not None:
             _save(save_dir / f"episodes-{name.replace('/', '_')}{tag}.npz", [out], env)
     return results
+
+
+def _params_digest(name: str, params) -> str:
+    """For a PPO method, a digest of the bytes of the params it will load (given or shipped)."""
+    from experiments.methods import PPO_METHODS
+
+    if name not in PPO_METHODS:
+        return ""
+    import hashlib
+
+    from envs.baselines.ppo import default_path
+
+    path = (params or {}).get(name) or default_path(name == "ppo_proximity")
+    h = hashlib.sha256()
+    for f in ("config.json", "params.npz"):
+        h.update(pathlib.Path(path, f).read_bytes())
+    return "-" + h.hexdigest()[:8]
+
+
+def fingerprint(env, episodes: int, hyper) -> str:
+    """A short digest of what decides an evaluation's per-episode results: the environment's
+    configuration and map, the episode count and SocialNav-Map's hyperparameters (not the batch
+    size: results do not depend on it). A PPO method's point adds its params' digest."""
+    import hashlib
+
+    h = hashlib.sha256()
+    h.update(json.dumps(dataclasses.asdict(env.cfg), sort_keys=True, default=str).encode())
+    if env.fixed is not None:
+        h.update(np.asarray(env.fixed).tobytes())
+    h.update(str(episodes).encode())
+    h.update(json.dumps({k: (v.item() if hasattr(v, "item") else v) for k, v in dataclasses.asdict(hyper).items()},
+                        sort_keys=True, default=str).encode())
+    return h.hexdigest()[:12]
 
 
 def _save(path, chunks, env):
@@ -125,15 +179,22 @@ def run_evaluation(args, methods, label: str = "evaluate"):
     from sncore.config import PolicyConfig, parse_set
 
     hyper = parse_set(args.set).validate(PolicyConfig())
+    params = parse_params(getattr(args, "params", None), methods)
     env = build_env(args)
+    reg = method_registry(params)
+    for m in methods:
+        if m in params:
+            reg[m](env)  # a bad --params folder fails here, before any episode runs
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + k for k in range(args.seeds)]
     per_seed = []
+    fp = fingerprint(env, args.episodes, hyper)
     for s in seeds:
         save = out if args.save_episodes else None
         per_seed.append(evaluate(env, methods, args.episodes, s, args.batch, save_dir=save, hyper=hyper,
-                                 tag=f"-seed{s}" if len(seeds) > 1 else ""))
+                                 tag=f"-seed{s}" if len(seeds) > 1 else "", params=params,
+                                 points_dir=out / "points", fingerprint=fp))
     seed_of = np.repeat(seeds, args.episodes)
     per = {m: {k: np.concatenate([r[m][0][k] for r in per_seed]) for k in METRICS + EXTRA} for m in methods}
     raw = {m: {k: np.concatenate([r[m][1][k] for r in per_seed]) for k in ("ok", "redraws")} for m in methods}
@@ -148,6 +209,7 @@ def run_evaluation(args, methods, label: str = "evaluate"):
             if m != ref:
                 summary[m]["paired_vs"] = {ref: {k: stats.paired(per[m][k], per[ref][k], seed_of) for k in METRICS}}
     doc = {"episodes": args.episodes, "seeds": seeds, "preset": args.preset,
+           **({"params": params} if params else {}),
            "scenario": {"name": args.scenario, "map": args.map, "config": dataclasses.asdict(env.cfg)},
            "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
                                for k, v in dataclasses.asdict(hyper).items()},
@@ -233,6 +295,9 @@ def add_parser(sub):
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--methods", default="astar", help="comma-separated method names")
     p.add_argument("--out", default="runs/evaluate", help="output folder")
+    p.add_argument("--params", action="append", default=[], metavar="DIR|METHOD=DIR",
+                   help="trained PPO params (`snmap train-ppo --out DIR`) for ppo / ppo_proximity "
+                        "(default: the shipped ones in envs/data/ppo)")
     p.add_argument("--paired-with", default=None, metavar="METHOD",
                    help="also report each method's paired difference from METHOD (same episodes)")
     add_common(p)

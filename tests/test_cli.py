@@ -39,13 +39,28 @@ def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
     assert field in err and "error" in err
 
 
-def test_evaluate_writes_results_and_is_deterministic(tmp_path):
+def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
     common = ["evaluate", "--methods", "astar", "--episodes", "4", "--batch", "4", "--seed", "3"]
     assert main(common + ["--out", str(a), "--save-episodes"]) == 0
     assert main(common + ["--out", str(b)]) == 0
     ra, rb = json.loads((a / "results.json").read_text()), json.loads((b / "results.json").read_text())
     assert ra["methods"] == rb["methods"]  # same seed, same config: identical
+    # each finished (method, seed) is a point; a rerun loads it instead of running it
+    (point,) = (b / "points").glob("astar-seed3-*.npz")
+    capsys.readouterr()
+    assert main(common + ["--out", str(b)]) == 0
+    assert "loaded from" in capsys.readouterr().out
+    assert json.loads((b / "results.json").read_text())["methods"] == rb["methods"]
+    z = dict(np.load(point))
+    z["m_SR"] = np.zeros_like(z["m_SR"])
+    np.savez(point, **z)
+    assert main(common + ["--out", str(b)]) == 0
+    assert json.loads((b / "results.json").read_text())["methods"]["astar"]["SR"]["mean"] == 0.0
+    # another configuration is another point: run, not loaded
+    assert main(common + ["--out", str(b), "--humans", "1"]) == 0
+    assert "loaded from" not in capsys.readouterr().out
+    assert len(list((b / "points").glob("astar-seed3-*.npz"))) == 2
     m = ra["methods"]["astar"]
     for k in ["SR", "SPL", "PSC", "H_Coll", "Final"]:
         assert 0.0 <= m[k]["mean"] <= 1.0 and m[k]["ci95"][0] <= m[k]["mean"] <= m[k]["ci95"][1]

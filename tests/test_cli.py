@@ -58,6 +58,7 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     assert main(common + ["--out", str(b)]) == 0
     assert json.loads((b / "results.json").read_text())["methods"]["astar"]["SR"]["mean"] == 0.0
     # another configuration is another point: run, not loaded
+    capsys.readouterr()
     assert main(common + ["--out", str(b), "--humans", "1"]) == 0
     assert "loaded from" not in capsys.readouterr().out
     assert len(list((b / "points").glob("astar-seed3-*.npz"))) == 2

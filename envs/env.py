@@ -8,6 +8,7 @@ collision (centres closer than robot + human radius) or after ``max_steps`` step
 from __future__ import annotations
 
 import contextlib
+import copy
 import io
 from math import ceil as math_ceil
 
@@ -73,6 +74,22 @@ class SocialNavEnv(Env):
             self.frames_per_step = ethucy.sim_step_s(cfg.humans.step_m) / ethucy.FRAME_S
         self.fixed = None if heights is None else jnp.asarray(heights, jnp.float32)
         self.f = _coarse_factor(cfg)
+        self.depth_obs = True  # observe() renders the camera (False: obs has no "depth")
+        self._blind = None
+
+    def without_depth(self) -> "SocialNavEnv":
+        """This environment with no depth image in its observations: the same episodes, humans
+        and robot motion (rendering draws nothing from the state's key), without the camera's
+        cost, for policies that never read ``obs["depth"]`` (oracle baselines). Cached, so that
+        rollouts of several such policies share one environment object (and compiled programs)."""
+        if not self.depth_obs:
+            return self
+        if self._blind is None:
+            blind = copy.copy(self)
+            blind.depth_obs = False
+            blind._blind = blind
+            self._blind = blind
+        return self._blind
 
     def _replay_episode(self, key, ep: Episode) -> Episode:
         """Pick a start time of the recording and the ``max_humans`` pedestrians present longest
@@ -214,12 +231,14 @@ class SocialNavEnv(Env):
     def observe(self, sim: SimState):
         cfg = self.cfg
         ep, hs = sim.ep, sim.humans
-        depth = render_depth(cfg.camera, ep.heights, self.res, sim.pose, hs.xy, ep.human_valid & hs.present,
-                             cfg.humans.radius_m, cfg.humans.height_m,
-                             key=jax.random.fold_in(sim.key, 7))
         valid = ep.human_valid & hs.present
         if cfg.humans_in_view_only:
             valid = valid & self.visible(sim)
-        return {"depth": depth, "pose": sim.pose, "goal": ep.goal,
-                "humans_xy": hs.xy, "humans_heading": hs.heading, "humans_valid": valid,
-                "blocked": sim.blocked, "t": sim.t}
+        obs = {"pose": sim.pose, "goal": ep.goal,
+               "humans_xy": hs.xy, "humans_heading": hs.heading, "humans_valid": valid,
+               "blocked": sim.blocked, "t": sim.t}
+        if self.depth_obs:
+            obs["depth"] = render_depth(cfg.camera, ep.heights, self.res, sim.pose, hs.xy, ep.human_valid & hs.present,
+                                        cfg.humans.radius_m, cfg.humans.height_m,
+                                        key=jax.random.fold_in(sim.key, 7))
+        return obs

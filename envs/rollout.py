@@ -195,6 +195,8 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     if pad:
         keys = jnp.concatenate([keys, jnp.broadcast_to(keys[:1], (pad,) + keys.shape[1:])])
     n_valid = np.clip(E - e_loc * np.arange(n_dev), 0, e_loc).astype(np.int32)
+    if not policy.reads_depth:
+        env = env.without_depth()
     init, segment = _compiled(env, policy.init, policy.act, record, s_loc, n_dev)
     carry = init(keys, n_valid, policy.params)
     while True:

@@ -178,6 +178,27 @@ def test_astar_rollouts_invariants_and_no_human_success(env):
     assert np.all(out["metrics"]["PSC"] == 1.0) and not out["collided"].any()
 
 
+def test_policies_that_never_read_depth_run_without_the_camera_and_the_same_episodes(env):
+    """A policy with ``reads_depth=False`` runs on ``env.without_depth()``: per-episode results
+    and whole trajectories identical to the run that renders every step, and no depth in its
+    observations (a policy that reads it anyway fails instead of seeing zeros)."""
+    keys = jax.random.split(jax.random.PRNGKey(5), 6)
+    pol = astar(env.res)
+    assert pol.reads_depth is False
+    blind = rollout_batch(env, pol, keys, record=True, slots=3)
+    seen = rollout_batch(env, pol._replace(reads_depth=True), keys, record=True, slots=3)
+    for k in ("success", "collided", "steps", "path_m", "robot", "humans", "actions"):
+        np.testing.assert_array_equal(blind[k], seen[k], err_msg=k)
+    assert "depth" not in env.without_depth().reset(keys[0]).obs and env.without_depth() is env.without_depth()
+    assert "depth" in env.reset(keys[0]).obs
+
+    def peeking(params, obs, sim):
+        return obs["depth"].sum()
+
+    with pytest.raises(KeyError, match="depth"):
+        rollout_batch(env, pol._replace(init=peeking, reads_depth=False), keys[:2])
+
+
 def test_brax_wrappers_keep_the_dynamics_and_count_the_episode(env):
     from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
 

@@ -23,6 +23,9 @@ class Policy(NamedTuple):
     init: Callable
     act: Callable
     params: object = None
+    # False: init/act never read obs["depth"]; the rollout then uses ``env.without_depth()``
+    # (the same episodes without rendering the camera, most of a simulator step's cost)
+    reads_depth: bool = True
 
 
 class static_fn:

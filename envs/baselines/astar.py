@@ -80,7 +80,7 @@ def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_d
         a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a)
         return field, a.astype(jnp.int32)
 
-    return Policy(init, act)
+    return Policy(init, act, reads_depth=False)
 
 
 def make(env) -> Policy:

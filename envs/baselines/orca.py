@@ -216,7 +216,7 @@ def orca(res: float, robot_radius: float, human_radius: float, max_speed: float,
         a = jnp.where((dist_goal <= success_m * 0.9) | no_path, STOP, a)
         return {"field": st["field"], "prev_pose": pose, "prev_h": hxy}, a.astype(jnp.int32)
 
-    return Policy(init, act)
+    return Policy(init, act, reads_depth=False)
 
 
 def make(env) -> Policy:

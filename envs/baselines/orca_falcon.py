@@ -64,7 +64,7 @@ def orca_falcon(res: float, robot_radius: float, step_m: float, turn_deg: float,
         a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a).astype(jnp.int32)
         return {"field": st["field"], "prev_h": hxy, "last": a}, a
 
-    return Policy(init, act)
+    return Policy(init, act, reads_depth=False)
 
 
 def make(env) -> Policy:

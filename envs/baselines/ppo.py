@@ -272,7 +272,7 @@ def ppo_policy(env: SocialNavEnv, path: str, proximity: bool | None = None) -> P
         out, _ = make_policy(params, deterministic=True)(x, jax.random.PRNGKey(0))
         return pstate, jnp.argmax(out[:4]).astype(jnp.int32)
 
-    return Policy(static_fn(init, pcfg), static_fn(act, pcfg), params)
+    return Policy(static_fn(init, pcfg), static_fn(act, pcfg), params, reads_depth=False)
 
 
 def default_path(proximity: bool) -> str:

@@ -1,7 +1,8 @@
 """Episode pools: S slots step in a compiled loop, a finished slot takes the next pending episode.
 
-Each slot is stepped with a real branch (``lax.cond`` inside a sequential scan over slots), so
-a slot whose episode ended, or that has nothing left to run, costs (almost) nothing, and a
+Each slot is stepped with a real branch (``lax.cond`` inside a sequential loop over slots, the
+slots' states stacked in the loop carry and updated in place), so a slot whose episode ended,
+or that has nothing left to run, costs (almost) nothing, and a
 run ends as soon as every episode is done instead of at ``max_steps``. An episode's result
 depends only on its key (episode ``i`` of a run uses ``keys[i]``): the same for any slot
 count, any device count and with or without refilling.
@@ -132,20 +133,35 @@ def _device_program(env, policy, record: bool, n_slots: int):
     def segment(carry: _Carry, keys, n_valid, params, n_steps):
         E = keys.shape[0]
 
-        def one_slot(nxt, s: _Slot):
-            s = jax.lax.cond(s.active, lambda: step_slot(params, s), lambda: s)
-            fin = s.active & s.state.pipeline_state.done
-            res = _result(env, s.state.pipeline_state, s.redraws, s.rec)
-            # a slot that just finished, or one still empty, takes the next pending episode
-            take = (fin | ~s.active) & (nxt < n_valid)
-            s2 = jax.lax.cond(take, lambda: new_slot(params, keys[jnp.minimum(nxt, E - 1)], nxt, True),
-                              lambda: s.replace(active=s.active & ~fin))
-            return nxt + take.astype(jnp.int32), (s2, res, jnp.where(fin, s.idx, E))
-
         def body(c: _Carry):
-            nxt, (slots, res, where) = jax.lax.scan(one_slot, c.next[0], c.slots)
-            out = jax.tree_util.tree_map(lambda o, r: o.at[where].set(r, mode="drop"), c.out, res)
-            n_fin = jnp.sum(where < E).astype(jnp.int32)
+            # Slots stay stacked in the loop carry and each is updated in place: a slot is
+            # sliced out only inside the branch that steps it, and the episode's constant
+            # arrays (floor plan, route fields: most of its bytes) are never written back.
+            tm = jax.tree_util.tree_map
+
+            def put(slots, i, s, keep_ep: bool):
+                new = tm(lambda x, y: x.at[i].set(y), slots, s)
+                if keep_ep:
+                    ps = new.state.pipeline_state.replace(ep=slots.state.pipeline_state.ep)
+                    new = new.replace(state=new.state.replace(pipeline_state=ps))
+                return new
+
+            def one(i, cc):
+                slots, out, nxt, n_fin = cc
+                act = slots.active[i]
+                slots = jax.lax.cond(act, lambda sl: put(sl, i, step_slot(params, tm(lambda x: x[i], sl)), True),
+                                     lambda sl: sl, slots)
+                s = tm(lambda x: x[i], slots)
+                fin = act & s.state.pipeline_state.done
+                res = _result(env, s.state.pipeline_state, s.redraws, s.rec)
+                out = tm(lambda o, r: o.at[jnp.where(fin, s.idx, E)].set(r, mode="drop"), out, res)
+                take = (fin | ~act) & (nxt < n_valid)
+                slots = jax.lax.cond(
+                    take, lambda sl: put(sl, i, new_slot(params, keys[jnp.minimum(nxt, E - 1)], nxt, True), False),
+                    lambda sl: sl.replace(active=sl.active.at[i].set(act & ~fin)), slots)
+                return slots, out, nxt + take.astype(jnp.int32), n_fin + fin.astype(jnp.int32)
+
+            slots, out, nxt, n_fin = jax.lax.fori_loop(0, n_slots, one, (c.slots, c.out, c.next[0], jnp.int32(0)))
             return _Carry(slots=slots, out=out, next=nxt.reshape(1), done=c.done + n_fin, t=c.t + 1)
 
         t_end = carry.t[0] + n_steps

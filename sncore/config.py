@@ -44,6 +44,7 @@ class PolicyConfig:
     stop_m: float = 0.18  # stop when this close to the goal (success needs 0.2 m)
     lost_steps: int = 0  # steps without a path (turning to look) before giving up with stop; 0 = one full turn
     robot_turn_deg: float = 14.3  # the robot's turn step (from the environment): sets a full turn's steps
+    max_steps: int = 500  # longest episode (from the environment): the dynamic layer is int16 up to 31,766
 
     def __post_init__(self):
         _check("map_cells", self.map_cells, 32, MAX_MAP_CELLS)
@@ -60,6 +61,7 @@ class PolicyConfig:
         _check("ring_outer_cells", self.ring_outer_cells, self.ring_inner_cells, self.window_cells / 2 - 1)
         _check("lost_steps", self.lost_steps, 0, 10000)
         _check("robot_turn_deg", self.robot_turn_deg, 1.0, 90.0)
+        _check("max_steps", self.max_steps, 1, 100000)
 
     @property
     def give_up_steps(self) -> int:
@@ -77,7 +79,7 @@ class PolicyConfig:
         res = env_cfg.scene.resolution_m
         kw.setdefault("window_cells", 192)
         base = dict(resolution_m=res, max_humans=env_cfg.humans.max_humans,
-                    robot_turn_deg=env_cfg.robot.turn_deg,
+                    robot_turn_deg=env_cfg.robot.turn_deg, max_steps=env_cfg.max_steps,
                     map_cells=map_cells_for(env_cfg.scene.size_m, res, kw["window_cells"]))
         base.update(kw)
         return PolicyConfig.for_camera(env_cfg.camera, **base)

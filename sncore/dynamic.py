@@ -1,7 +1,7 @@
 """Dynamic human obstacles with temporal decay [paper eqs. 14-15], in a layer of their own.
 
 The layer stores, per global-map cell, the last step at which it is still active
-(``expire``, int32[M, M], -1 = never): a disk stamped at step t_create stays until
+(``expire``, int16[M, M] when episodes are short enough, else int32; -1 = never): a disk stamped at step t_create stays until
 t - t_create > T_decay. Walls live in the static map and are never touched here (the
 released code clears expired disks in the static map and so erases walls).
 """
@@ -25,8 +25,17 @@ def disk_offsets(max_r: int):
     return dr[keep].astype(np.int32), dc[keep].astype(np.int32), np.hypot(dr[keep], dc[keep]).astype(np.float32)
 
 
-def empty_layer(m: int):
-    return jnp.full((m, m), -1, jnp.int32)
+INT16_STEPS = 32767 - 1001  # longest episode an int16 layer holds (t + T_decay, T_decay <= 1000)
+
+
+def layer_dtype(max_steps: int):
+    """int16 for episodes of at most ``INT16_STEPS`` steps (half the bytes of the largest array of
+    the policy state, which is read, stamped and carried every step), else int32."""
+    return jnp.int16 if max_steps <= INT16_STEPS else jnp.int32
+
+
+def empty_layer(m: int, dtype=jnp.int32):
+    return jnp.full((m, m), -1, dtype)
 
 
 def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
@@ -39,7 +48,7 @@ def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
     c = c0[:, 0, None] + dc[None]
     ok = mask[:, None] & (dist[None] <= radii[:, None]) & (r >= 0) & (r < M) & (c >= 0) & (c < M)
     until = (t + jnp.round(t_decay)).astype(jnp.int32)
-    val = jnp.where(ok, until, -1)
+    val = jnp.where(ok, until, -1).astype(expire.dtype)
     return expire.at[jnp.clip(r, 0, M - 1), jnp.clip(c, 0, M - 1)].max(val)
 
 

@@ -32,7 +32,7 @@ class SNMConfig:
 class PolicyState:
     start: jax.Array  # [3] world pose at the first observation (map anchor)
     static: jax.Array  # bool[M, M] obstacles from depth
-    expire: jax.Array  # int32[M, M] dynamic layer (last active step)
+    expire: jax.Array  # int16 (or int32, ``dynamic.layer_dtype``)[M, M] dynamic layer (last active step)
     marks: jax.Array  # bool[M, M] collision marks, kept for the episode
     hist_xy: jax.Array  # [N, n, 2] world m, oldest first
     hist_valid: jax.Array  # bool[N, n]
@@ -65,7 +65,7 @@ def init(config: SNMConfig, obs) -> PolicyState:
     c = config.static
     M, N, n = c.map_cells, obs["humans_xy"].shape[0], c.history
     return PolicyState(start=jnp.asarray(obs["pose"], jnp.float32),
-                       static=jnp.zeros((M, M), bool), expire=dynamic.empty_layer(M),
+                       static=jnp.zeros((M, M), bool), expire=dynamic.empty_layer(M, dynamic.layer_dtype(c.max_steps)),
                        marks=jnp.zeros((M, M), bool), hist_xy=jnp.zeros((N, n, 2), jnp.float32),
                        hist_valid=jnp.zeros((N, n), bool), t=jnp.int32(0), stuck=jnp.int32(0),
                        lost=jnp.int32(0), last=jnp.int32(planner.FORWARD))

@@ -120,6 +120,23 @@ def test_decay_removes_disk_exactly_after_t_decay_and_keeps_walls():
     assert not np.asarray(dynamic.active(layer, 13)).any()  # 6 > T_decay: gone
 
 
+@pytest.mark.parametrize("max_steps, t", [(500, 490), (dynamic.INT16_STEPS, dynamic.INT16_STEPS - 1),
+                                          (40000, 39990)])
+def test_the_dynamic_layer_holds_the_last_steps_of_the_longest_episode(max_steps, t):
+    """The layer's dtype follows the episode length (int16 up to INT16_STEPS): a disk stamped
+    near the end of the longest episode lives exactly T_decay (= 1000, the largest allowed) steps,
+    as in an int64 NumPy layer."""
+    cfg = PolicyConfig.for_env(EnvConfig(max_steps=max_steps))
+    assert cfg.max_steps == max_steps
+    st = snm.init(snm.make_config(cfg), {"pose": jnp.zeros(3), "humans_xy": jnp.zeros((2, 2))})
+    want = np.full(st.expire.shape, -1, np.int64)
+    want[20, 30] = t + 1000
+    layer = dynamic.stamp_disks(st.expire, jnp.array([[30.0, 20.0]]), jnp.array([0.5]), jnp.array([True]),
+                                t=t, t_decay=1000.0, max_r=10)
+    np.testing.assert_array_equal(np.asarray(layer).astype(np.int64), want)
+    assert np.asarray(dynamic.active(layer, t + 1000))[20, 30] and not np.asarray(dynamic.active(layer, t + 1001)).any()
+
+
 def test_an_expired_human_disk_leaves_the_wall_under_it_in_the_planners_obstacles():
     """Through the policy: a wall in the static map, a human standing on it at step 0 and gone
     after; once the disk expires the obstacle window holds exactly the wall again."""

@@ -55,7 +55,7 @@ def sample_episode(key, heights, cfg_env, res: float):
         k1, k2 = jax.random.split(k)
         gr, gc, okg = random_cell(k1, walk_r)
         src = jnp.zeros((H, W), bool).at[gr, gc].set(True)
-        f = distance_field(walk_r, src)
+        f = distance_field(walk_r, src, enabled=~found)  # once found, later attempts are not taken
         cand = walk_r & (f >= lo) & (f <= hi)
         sr, sc, oks = random_cell(k2, cand)
         take = ~found & okg & oks
@@ -118,7 +118,8 @@ def sample_episode(key, heights, cfg_env, res: float):
     taken0 = jnp.full((N, 2), 1e6, jnp.float32)
     _, (cells, hok) = jax.lax.scan(one_human, taken0, jax.random.split(k_h, N))  # cells [N, K, 2]
     srcs = (cyy[None, None] == cells[..., 0, None, None]) & (cxx[None, None] == cells[..., 1, None, None])
-    fields = jax.vmap(jax.vmap(lambda sm: distance_field(cw, sm)))(srcs)  # [N, K, h, w]
+    # route fields of the humans the episode uses (an unused human's never moves it: not solved)
+    fields = jax.vmap(lambda sm, on: jax.vmap(lambda x: distance_field(cw, x, enabled=on))(sm))(srcs, valid)  # [N, K, h, w]
     wp = cpos[cells[..., 0], cells[..., 1]]  # [N, K, 2]
     ks = jax.random.split(jax.random.fold_in(k_h, 1), 1)[0]
     speed = jax.random.uniform(ks, (N,), minval=hc.speed_lo, maxval=hc.speed_hi) * hc.step_m

@@ -199,6 +199,37 @@ def test_policies_that_never_read_depth_run_without_the_camera_and_the_same_epis
         rollout_batch(env, pol._replace(init=peeking, reads_depth=False), keys[:2])
 
 
+def test_episode_fields_are_the_geodesic_fields_of_the_goal_and_of_the_used_humans_waypoints(env):
+    """The goal field and every used human's route fields equal a direct solve from the goal /
+    waypoint cell (the episode sampler skips only solves whose result it never uses)."""
+    from envs.episode import _coarse_factor
+    from envs.geometry import clearance
+    from sncore.eikonal import distance_field
+
+    cfg, res = env.cfg, env.res
+    f = _coarse_factor(cfg)
+    eps = jax.jit(jax.vmap(lambda k: env.reset(k).pipeline_state.ep))(jax.random.split(jax.random.PRNGKey(9), 6))
+    solve = jax.jit(distance_field)
+    n_used = 0
+    for i in range(6):
+        ep = jax.tree_util.tree_map(lambda x: x[i], eps)
+        if not bool(ep.ok):
+            continue
+        clear = clearance(ep.heights > 0, res)
+        walk_r = clear - 1.4143 * res >= cfg.robot.radius_m
+        g = np.round(np.asarray(ep.goal) / res).astype(int)
+        src = jnp.zeros(walk_r.shape, bool).at[g[1], g[0]].set(True)
+        np.testing.assert_array_equal(np.asarray(ep.goal_field), np.asarray(solve(walk_r, src)))
+        cw = (clear - 1.4143 * res >= cfg.humans.radius_m)[::f, ::f]
+        for n in np.nonzero(np.asarray(ep.human_valid))[0]:
+            for k in range(ep.human_wp.shape[1]):
+                c = np.round(np.asarray(ep.human_wp[n, k]) / (f * res)).astype(int)
+                src = jnp.zeros(cw.shape, bool).at[c[1], c[0]].set(True)
+                np.testing.assert_array_equal(np.asarray(ep.human_fields[n, k]), np.asarray(solve(cw, src)))
+                n_used += 1
+    assert n_used >= 6
+
+
 def test_brax_wrappers_keep_the_dynamics_and_count_the_episode(env):
     from brax.envs.wrappers.training import EpisodeWrapper, EvalWrapper, VmapWrapper
 

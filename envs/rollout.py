@@ -155,6 +155,7 @@ def _device_program(env, policy, record: bool, n_slots: int):
                 fin = act & s.state.pipeline_state.done
                 res = _result(env, s.state.pipeline_state, s.redraws, s.rec)
                 out = tm(lambda o, r: o.at[jnp.where(fin, s.idx, E)].set(r, mode="drop"), out, res)
+                # a slot that just finished, or one still empty, takes the next pending episode
                 take = (fin | ~act) & (nxt < n_valid)
                 slots = jax.lax.cond(
                     take, lambda sl: put(sl, i, new_slot(params, keys[jnp.minimum(nxt, E - 1)], nxt, True), False),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import functools
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -40,16 +41,64 @@ def empty_layer(m: int, dtype=jnp.int32):
 
 def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
     """Stamp disks: cells within radii[p] (cells) of centres[p] (col, row cells) become active
-    through step t + T_decay. centres [P, 2], radii [P], mask bool[P]. Returns the new layer."""
+    through step t + T_decay. centres [P, 2], radii [P] (at most max_r), mask bool[P]. Returns
+    the new layer.
+
+    Every stamp of a step carries the same value, so the order of the scatter does not matter:
+    only the disks that are on are scattered (packed to the front, ``_CHUNK`` at a time), over
+    the offsets of the smallest table that holds the largest of their radii (a real branch; one
+    episode after another under ``vmap``). Cells and values are those of scattering every disk
+    over the max_r table.
+    """
+    return _sequential_stamp(int(max_r))(expire, jnp.asarray(centres, jnp.float32),
+                                         jnp.asarray(radii, jnp.float32), jnp.asarray(mask, bool),
+                                         jnp.asarray(t), jnp.asarray(t_decay, jnp.float32))
+
+
+_CHUNK = 16  # disks scattered per loop step
+
+
+def _stamp(expire, centres, radii, mask, t, t_decay, max_r: int):
     M = expire.shape[0]
-    dr, dc, dist = (jnp.asarray(a) for a in disk_offsets(max_r))
-    c0 = jnp.round(centres).astype(jnp.int32)
-    r = c0[:, 1, None] + dr[None]
-    c = c0[:, 0, None] + dc[None]
-    ok = mask[:, None] & (dist[None] <= radii[:, None]) & (r >= 0) & (r < M) & (c >= 0) & (c < M)
-    until = (t + jnp.round(t_decay)).astype(jnp.int32)
-    val = jnp.where(ok, until, -1).astype(expire.dtype)
-    return expire.at[jnp.clip(r, 0, M - 1), jnp.clip(c, 0, M - 1)].max(val)
+    P = centres.shape[0]
+    until = (t + jnp.round(t_decay)).astype(jnp.int32).astype(expire.dtype)
+    on = mask & (radii >= 0)  # a NaN or negative radius covers no cell
+    n_on = jnp.sum(on.astype(jnp.int32))
+    order = jnp.argsort(~on, stable=True)  # the disks that are on first
+    c0 = jnp.round(centres[order]).astype(jnp.int32)
+    rad = radii[order]
+    n_chunks = -(-P // _CHUNK)
+    pad = n_chunks * _CHUNK - P
+    c0 = jnp.concatenate([c0, jnp.zeros((pad, 2), jnp.int32)])
+    rad = jnp.concatenate([rad, jnp.full((pad,), -1.0, jnp.float32)])
+    # smallest table radius R with R >= every radius that is on (cells within R of the centre
+    # hold every cell within a smaller radius: squared distances are integers)
+    need = jnp.max(jnp.where(on, radii, 0.0))
+    R = jnp.clip(jnp.ceil(need), 0, max_r).astype(jnp.int32)
+
+    def scatter_with(table_r):
+        dr, dc, dist = (jnp.asarray(a) for a in disk_offsets(table_r))
+
+        def chunk(k, layer):
+            cc = jax.lax.dynamic_slice_in_dim(c0, k * _CHUNK, _CHUNK)
+            rr = jax.lax.dynamic_slice_in_dim(rad, k * _CHUNK, _CHUNK)
+            live = (k * _CHUNK + jnp.arange(_CHUNK)) < n_on
+            r = cc[:, 1, None] + dr[None]
+            c = cc[:, 0, None] + dc[None]
+            ok = live[:, None] & (dist[None] <= rr[:, None]) & (r >= 0) & (r < M) & (c >= 0) & (c < M)
+            val = jnp.where(ok, until, jnp.asarray(-1, layer.dtype))
+            return layer.at[jnp.clip(r, 0, M - 1), jnp.clip(c, 0, M - 1)].max(val)
+
+        return lambda layer: jax.lax.fori_loop(0, -(-n_on // _CHUNK), chunk, layer)
+
+    branches = [scatter_with(r) for r in range(max_r + 1)]
+    return jax.lax.switch(R, branches, expire)  # no disk on: zero loop steps
+
+
+@functools.lru_cache(maxsize=16)
+def _sequential_stamp(max_r: int):
+    return jax.custom_batching.sequential_vmap(
+        lambda e, c, r, m, t, td: _stamp(e, c, r, m, t, td, max_r))
 
 
 def active(expire, t):

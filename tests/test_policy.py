@@ -120,6 +120,51 @@ def test_decay_removes_disk_exactly_after_t_decay_and_keeps_walls():
     assert not np.asarray(dynamic.active(layer, 13)).any()  # 6 > T_decay: gone
 
 
+def _numpy_stamp(layer, centres, radii, mask, t, t_decay, max_r):
+    """Every disk over every offset within max_r, as experiments/reference.py stamps."""
+    out = np.array(layer, np.int64)
+    M = out.shape[0]
+    until = t + int(round(t_decay))
+    for (x, y), rad, on in zip(np.asarray(centres, np.float64), np.asarray(radii), np.asarray(mask)):
+        if not on:
+            continue
+        r0, c0 = int(np.round(np.float32(y))), int(np.round(np.float32(x)))
+        for dr in range(-max_r, max_r + 1):
+            for dc in range(-max_r, max_r + 1):
+                if dr * dr + dc * dc <= max_r * max_r and math.hypot(dr, dc) <= rad:
+                    if 0 <= r0 + dr < M and 0 <= c0 + dc < M:
+                        out[r0 + dr, c0 + dc] = max(out[r0 + dr, c0 + dc], until)
+    return out
+
+
+def test_stamping_matches_every_disk_over_the_largest_offset_table():
+    """Only the disks that are on are scattered, over the smallest offset table that holds
+    their radii: the same cells as scattering every disk over the max_r table, for mixed radii
+    (integers, just above and below them, zero), masks, centres off the map and under vmap."""
+    rng = np.random.default_rng(3)
+    M, P, max_r = 48, 40, 10
+    cases = []
+    for k in range(6):
+        centres = rng.uniform(-6, M + 6, (P, 2)).astype(np.float32)
+        radii = rng.choice([0.0, 1.0, 2.5, 4.99, 5.0, 5.01, 7.3, 10.0], P).astype(np.float32)
+        radii[: k] = 0.5 * k  # the largest radius differs between cases: different tables
+        if k < 3:  # largest radius not an integer (the table must round it up)
+            radii = np.minimum(radii, [2.5, 4.99, 7.3][k])
+        mask = rng.random(P) < [0.0, 0.1, 0.5, 0.9, 1.0, 0.3][k]
+        layer = rng.integers(-1, 12, (M, M)).astype(np.int16)
+        cases.append((layer, centres, radii, mask, 20 + k, float(k)))
+    for layer, centres, radii, mask, t, td in cases:
+        got = dynamic.stamp_disks(jnp.asarray(layer), jnp.asarray(centres), jnp.asarray(radii),
+                                  jnp.asarray(mask), t, td, max_r)
+        assert got.dtype == jnp.int16
+        np.testing.assert_array_equal(np.asarray(got), _numpy_stamp(layer, centres, radii, mask, t, td, max_r))
+    stack = [np.stack(a) for a in zip(*cases)]
+    got = jax.jit(jax.vmap(lambda l, c, r, m, t, td: dynamic.stamp_disks(l, c, r, m, t, td, max_r)))(
+        *(jnp.asarray(a) for a in stack))
+    for k, (layer, centres, radii, mask, t, td) in enumerate(cases):
+        np.testing.assert_array_equal(np.asarray(got[k]), _numpy_stamp(layer, centres, radii, mask, t, td, max_r))
+
+
 @pytest.mark.parametrize("max_steps, t", [(500, 490), (dynamic.INT16_STEPS, dynamic.INT16_STEPS - 1),
                                           (40000, 39990)])
 def test_the_dynamic_layer_holds_the_last_steps_of_the_longest_episode(max_steps, t):

@@ -56,6 +56,31 @@ def camera_rays(cam):
         lambda a: a.reshape(cam.height, cam.width)
 
 
+def _line_crossings(b, s, g, safe_d, res, j):
+    """Distances (m) along the rays [w] to their j-th grid line of one axis ahead (inf where
+    not ahead); j float [..., K] broadcast against [w, 1]. Increasing in j."""
+    t = ((b[:, None] + s[:, None] * j) - g) * res / safe_d[:, None]
+    return jnp.where(t > 0, t, jnp.inf)
+
+
+_RANK_WINDOW = 5
+
+
+def _rank(v, b, s, g, safe_d, res, n: int, right: bool):
+    """How many of the n sorted crossings ``_line_crossings(b, s, g, safe_d, res, 0..n-1)`` lie
+    below v [w, K] (or at most v when ``right``), as ``searchsorted`` counts them: the crossings
+    are linear in their index, so invert that for an estimate (off by far less than one) and
+    count exactly over a window of crossings around it, computed as the list computes them."""
+    est = ((v * safe_d[:, None] / res + g) - b[:, None]) / s[:, None]
+    lo = jnp.clip(jnp.floor(est) - 2.0, 0.0, float(n))  # every crossing below lo is below v
+    count = lo.astype(jnp.int32)
+    for m in range(_RANK_WINDOW):
+        j = lo + m
+        a = _line_crossings(b, s, g, safe_d, res, j)
+        count = count + ((j < n) & ((a <= v) if right else (a < v))).astype(jnp.int32)
+    return count
+
+
 def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
     """Entry distances t[w, K] (m) and top heights top[w, K] of the cells each column ray crosses.
 
@@ -66,23 +91,22 @@ def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
     x0, y0 = origin_xy
     dx, dy = heading_dirs[:, 0], heading_dirs[:, 1]  # [w]
     k = jnp.arange(n_cross, dtype=jnp.float32)
-    # next grid lines in x: first boundary ahead, then every res
+    # next grid lines in x: first boundary ahead, then every res (ceil - 1 backwards: an origin
+    # exactly on a line is leaving it, so its first line back is the one before)
     gx = x0 / res + 0.5
-    bx = jnp.where(dx > 0, jnp.floor(gx) + 1.0, jnp.floor(gx))
+    bx = jnp.where(dx > 0, jnp.floor(gx) + 1.0, jnp.ceil(gx) - 1.0)
     gy = y0 / res + 0.5
-    by = jnp.where(dy > 0, jnp.floor(gy) + 1.0, jnp.floor(gy))
+    by = jnp.where(dy > 0, jnp.floor(gy) + 1.0, jnp.ceil(gy) - 1.0)
     sx = jnp.where(dx > 0, 1.0, -1.0)
     sy = jnp.where(dy > 0, 1.0, -1.0)
     safe_dx = jnp.where(jnp.abs(dx) < 1e-9, 1e-9, dx)
     safe_dy = jnp.where(jnp.abs(dy) < 1e-9, 1e-9, dy)
-    tx = ((bx[:, None] + sx[:, None] * k[None, :]) - gx) * res / safe_dx[:, None]
-    ty = ((by[:, None] + sy[:, None] * k[None, :]) - gy) * res / safe_dy[:, None]
-    tx = jnp.where(tx > 0, tx, jnp.inf)
-    ty = jnp.where(ty > 0, ty, jnp.inf)
-    # tx and ty are each sorted, so merge them instead of sorting (a sort of [w, 2K] was most
-    # of the cost): each entry's place is its own index plus its rank in the other list.
-    pos_x = k.astype(jnp.int32)[None] + jax.vmap(lambda a, v: jnp.searchsorted(a, v, side="left"))(ty, tx)
-    pos_y = k.astype(jnp.int32)[None] + jax.vmap(lambda a, v: jnp.searchsorted(a, v, side="right"))(tx, ty)
+    tx = _line_crossings(bx, sx, gx, safe_dx, res, k[None, :])  # [w, K], sorted
+    ty = _line_crossings(by, sy, gy, safe_dy, res, k[None, :])
+    # Merge the two sorted lists instead of sorting (a sort of [w, 2K] was most of the cost):
+    # each entry's place is its own index plus its rank in the other list (ties: x first).
+    pos_x = k.astype(jnp.int32)[None] + _rank(tx, by, sy, gy, safe_dy, res, n_cross, False)
+    pos_y = k.astype(jnp.int32)[None] + _rank(ty, bx, sx, gx, safe_dx, res, n_cross, True)
     rows = jnp.arange(tx.shape[0])[:, None]
     t = jnp.zeros((tx.shape[0], 2 * n_cross), tx.dtype).at[rows, pos_x].set(tx).at[rows, pos_y].set(ty)
     t = t[:, :n_cross]  # [w, K]

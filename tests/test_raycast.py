@@ -132,3 +132,90 @@ def test_human_occludes():
     assert d_h[3, mid] == pytest.approx(0.7, abs=0.02)  # the cylinder's front at 1.0 - 0.3 m
     d_inv = render(cam, hm, pose, np.array([[6.0, 5.0]], np.float32), np.array([False]))
     np.testing.assert_array_equal(d_inv, d_no)
+
+
+
+def _crossings(origin, heading, n=120):
+    """The caster's first n grid-line crossings [w, n] of each column ray (m, merged), and the
+    x and y lists it merges."""
+    from envs import raycast
+
+    cam = CameraConfig(width=16, height=4)
+    alpha = raycast.camera_rays(cam)[0]
+    th = jnp.float32(heading) + jnp.asarray(alpha, jnp.float32)
+    dirs = jnp.stack([jnp.cos(th), jnp.sin(th)], -1)
+    x0, y0 = (jnp.float32(v) for v in origin)
+    t, _ = raycast._column_cells(jnp.zeros((40, 40)), RES, (x0, y0), dirs, n)
+    return np.asarray(t), np.asarray(dirs, np.float64), (float(x0), float(y0))
+
+
+def _true_crossings(origin, dirs, n):
+    """Float64: distances > 0 at which each ray meets the lines x, y = (c + 1/2) res, sorted."""
+    out = []
+    for d in dirs:
+        ts = []
+        for p, dd in zip(origin, d):
+            if abs(dd) < 1e-9:
+                continue
+            c = np.arange(-200, 200)
+            t = ((c + 0.5) * RES - p) / dd
+            ts.append(t[t > 1e-6])  # a line within float32 rounding of the origin is the one it is on
+        out.append(np.sort(np.concatenate(ts))[:n])
+    return np.stack(out)
+
+
+@pytest.mark.parametrize("origin, heading", [
+    ((0.613, 1.237), 0.7), ((1.9, 0.2), -2.9), ((0.55, 1.0), 0.0), ((0.55, 1.0), math.pi / 2),
+    ((0.55, 1.0), math.pi), ((0.55, 1.0), -math.pi / 2),
+    # origins exactly on a grid line, heading back across it and away from it
+    ((0.475, 0.33), math.pi - 0.2), ((0.475, 0.33), 0.2), ((0.71, 0.625), -math.pi / 2 + 0.3),
+    ((0.725, 0.625), math.pi / 2 + 0.3)])
+def test_the_crossings_are_every_grid_line_ahead_in_order(origin, heading):
+    """The merged crossings (closed-form ranks of two sorted lists) are the distances to every
+    grid line ahead of the ray, in order, without repeats or gaps: float64 geometry, including
+    rays along the axes and origins on a grid line."""
+    t, dirs, o = _crossings(origin, heading)
+    want = _true_crossings(o, dirs, t.shape[1])
+    assert (np.diff(t, axis=1) >= 0).all()
+    np.testing.assert_allclose(t, want, rtol=1e-5, atol=1e-6)
+
+
+def test_the_merge_is_the_sort_of_both_lists_bit_for_bit():
+    """For random origins and headings the merge equals NumPy's sort of the union of the two
+    lists as the caster computes them, to the bit (the ranks count exactly, ties included)."""
+    from envs import raycast
+
+    rng = np.random.default_rng(5)
+    k = jnp.arange(120, dtype=jnp.float32)[None]
+    for _ in range(40):
+        origin = (rng.uniform(0, 2), rng.uniform(0, 2))
+        t, dirs, _ = _crossings(origin, rng.uniform(-math.pi, math.pi))
+        lists = []
+        for p, d in zip(origin, jnp.asarray(dirs, jnp.float32).T):
+            g = jnp.float32(p) / RES + 0.5
+            b = jnp.where(d > 0, jnp.floor(g) + 1.0, jnp.ceil(g) - 1.0)
+            safe = jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
+            lists.append(np.asarray(raycast._line_crossings(b, jnp.where(d > 0, 1.0, -1.0), g, safe, RES, k)))
+        np.testing.assert_array_equal(t, np.sort(np.concatenate(lists, 1), 1)[:, :120])
+
+
+def test_the_rank_counts_ties_as_searchsorted_does():
+    """Ranks of values equal to list entries (ties) and of values between and beyond them: the
+    count below (left) or at most (right), as np.searchsorted gives them."""
+    from envs import raycast
+
+    rng = np.random.default_rng(6)
+    d = jnp.asarray(np.stack([np.cos(a) for a in rng.uniform(-math.pi, math.pi, 8)]), jnp.float32)
+    g = jnp.float32(rng.uniform(0, 40)) / RES * RES + 0.5
+    b = jnp.where(d > 0, jnp.floor(g) + 1.0, jnp.ceil(g) - 1.0)
+    s = jnp.where(d > 0, 1.0, -1.0)
+    safe = jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
+    n = 50
+    lst = raycast._line_crossings(b, s, g, safe, RES, jnp.arange(n, dtype=jnp.float32)[None])
+    mid = 0.5 * (lst[:, 1:] + lst[:, :-1])
+    v = jnp.concatenate([lst, mid, lst[:, -1:] * 2, jnp.zeros((8, 1)), jnp.full((8, 1), jnp.inf)], 1)
+    for right in (False, True):
+        got = np.asarray(raycast._rank(v, b, s, g, safe, RES, n, right))
+        want = np.stack([np.searchsorted(np.asarray(lst[i]), np.asarray(v[i]), side="right" if right else "left")
+                         for i in range(8)])
+        np.testing.assert_array_equal(got, want)

@@ -150,7 +150,7 @@ def render_depth(cam, heights, res, pose, human_xy, human_valid, human_radius, h
     t, top = _column_cells(heights, res, (pose[0], pose[1]), dirs, n_cross)  # [R, K]
     h = cam.height_m
     val = jnp.where(jnp.isfinite(t), (top - h) / jnp.maximum(t, 1e-6), -jnp.inf)
-    run = jax.lax.cummax(val, axis=1)
+    run = jax.lax.associative_scan(jnp.maximum, val, axis=1)  # cummax; XLA:CPU's reduce-window form is O(K^2)
     # first crossing k whose face the ray passes below: run[k] >= slope
     idx = jax.vmap(lambda r, s: jnp.searchsorted(r, s, side="left"))(run, slope)  # [R, P]
     t_pad = jnp.concatenate([t, jnp.full((t.shape[0], 1), jnp.inf)], axis=1)

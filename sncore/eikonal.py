@@ -109,7 +109,18 @@ def _sweep(sheared, floor, reverse: bool):
     return out
 
 
-def _solve(free, source, init, changed, max_rounds: int, tol: float):
+def _is_fixed_point(u, floor):
+    """True where no cell of u [H, W] would change under the sweep update (the same expression
+    as in ``_sweep``, with every neighbour at its value in u; off the grid is UNREACHABLE)."""
+    h, w = u.shape
+    pad_r = jnp.full((1, w), UNREACHABLE, u.dtype)
+    pad_c = jnp.full((h, 1), UNREACHABLE, u.dtype)
+    a = jnp.minimum(jnp.concatenate([pad_r, u[:-1]], 0), jnp.concatenate([u[1:], pad_r], 0))
+    b = jnp.minimum(jnp.concatenate([pad_c, u[:, :-1]], 1), jnp.concatenate([u[:, 1:], pad_c], 1))
+    return jnp.all(jnp.maximum(floor, jnp.minimum(u, _godunov(a, b))) == u)
+
+
+def _solve(free, source, init, changed, max_rounds: int, tol: float, skip_fixed: bool = True):
     """Sweep from ``init`` (an upper bound on the solution) until converged.
 
     free, source: bool[H, W]; init: float32[H, W]; changed: bool scalar, False
@@ -118,7 +129,8 @@ def _solve(free, source, init, changed, max_rounds: int, tol: float):
     then (-i, -j) on anti-diagonals i + j, and (+i, -j) then (-i, +j) on the
     j-flipped grid; the reverse sweep scans the same layout backwards. The solve
     stops once both pairs in a row changed no cell by more than ``tol``, or after
-    ``max_rounds`` rounds (four sweeps each).
+    ``max_rounds`` rounds (four sweeps each). With ``skip_fixed`` the sweeps that could
+    not change a cell are not run (same field and rounds).
     Returns (field float32[H, W], rounds int32, half rounds rounded up).
     """
     h, w = free.shape
@@ -144,16 +156,24 @@ def _solve(free, source, init, changed, max_rounds: int, tol: float):
         branches = [pair(d, _shear(_orient(floor, d), UNREACHABLE)) for d in (0, 2)]
 
         def cond(carry):
-            _, quiet, k = carry
-            return (quiet < 2) & (k < 2 * max_rounds)
+            _, quiet, k, fixed, _ = carry
+            return (quiet < 2) & (k < 2 * max_rounds) & ~fixed
 
         def body(carry):
-            u, quiet, k = carry
-            new = lax.switch(k % 2, branches, u)
-            moved = jnp.max(jnp.abs(new - u)) > tol
-            return new, jnp.where(moved, 0, quiet + 1), k + 1
+            u, quiet, k, _, last = carry
+            # Once u is a fixed point of the update, every later sweep returns it unchanged (bit
+            # for bit: each cell sees unchanged neighbours), so the pairs that would only confirm
+            # convergence are skipped; the count of pairs is kept as if they had run. Tested
+            # only after a pair that reached no new cell (before, u is rarely converged).
+            fixed = lax.cond(skip_fixed & (last < _REACH_LIMIT), lambda v: _is_fixed_point(v, floor),
+                             lambda v: jnp.bool_(False), u)
+            new = lax.cond(fixed, lambda v: v, lambda v: lax.switch(k % 2, branches, v), u)
+            change = jnp.max(jnp.abs(new - u))
+            k_next = jnp.where(fixed, jnp.minimum(k + 2 - quiet, 2 * max_rounds), k + 1)
+            return new, jnp.where(change > tol, 0, quiet + 1), k_next, fixed, change
 
-        u, _, pairs = lax.while_loop(cond, body, (u0, jnp.int32(0), jnp.int32(0)))
+        init = (u0, jnp.int32(0), jnp.int32(0), jnp.bool_(False), jnp.float32(UNREACHABLE))
+        u, _, pairs, _, _ = lax.while_loop(cond, body, init)
         return u, (pairs + 1) // 2
 
     # A real branch (grids are solved one at a time, also under vmap): an unchanged or

@@ -210,6 +210,62 @@ def test_batch_equals_loop_and_vmap(random_maps, solved):
     np.testing.assert_array_equal(np.asarray(odd), solved[:3])
 
 
+@pytest.mark.parametrize("max_rounds", [64, 2])
+def test_skipping_the_sweeps_of_a_converged_field_changes_no_bit(random_maps, max_rounds):
+    """The solve stops sweeping once the field is a fixed point of the update: field and round
+    count are bit for bit those of sweeping on until two quiet pairs (or the round cap), on
+    every map kind and on door maps, from cold and from a warm (partly kept) start."""
+    from sncore.eikonal import _is_fixed_point, _solve
+
+    def solve(free, src, init, skip):
+        return _solve(free, src, init, jnp.bool_(True), max_rounds, 1e-4, skip_fixed=skip)
+
+    run = jax.jit(jax.vmap(solve, in_axes=(0, 0, 0, None)), static_argnums=3)
+    rng = np.random.default_rng(8)
+    doors = [door_map(rng, H, W) for _ in range(8)]
+    free = np.stack([m[1] for m in random_maps] + [d[0] for d in doors])
+    src = np.stack([m[2] for m in random_maps] + [d[1] for d in doors])
+    cold = np.full(free.shape, UNREACHABLE, np.float32)
+    ref, ref_rounds = run(free, src, cold, False)
+    # a warm start: the converged field, kept below a threshold (an upper bound, as in _warm)
+    warm = np.where(np.asarray(ref) < 10.0, np.asarray(ref), UNREACHABLE).astype(np.float32)
+    for init in (cold, warm):
+        want, want_rounds = run(free, src, init, False)
+        got, got_rounds = run(free, src, init, True)
+        np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
+        np.testing.assert_array_equal(np.asarray(got_rounds), np.asarray(want_rounds))
+    if max_rounds == 64:  # the skip is taken: most converged fields are exact fixed points
+        floor = np.where(free, 0.0, UNREACHABLE).astype(np.float32)
+        fixed = np.asarray(jax.vmap(_is_fixed_point)(ref, floor))
+        assert fixed.mean() > 0.8
+
+
+def test_the_fixed_point_test_agrees_with_one_more_round_of_sweeps(random_maps, solved):
+    """``_is_fixed_point`` says True exactly when another round of sweeps would leave the field
+    unchanged, bit for bit: on converged fields, and after raising one reachable cell by one
+    ulp, by 1e-3 or by half a cell (each must be swept back down)."""
+    from sncore.eikonal import _is_fixed_point, _solve
+
+    one_round = jax.jit(jax.vmap(lambda f, s, u: _solve(f, s, u, jnp.bool_(True), 1, 0.0, skip_fixed=False)[0]))
+    check = jax.jit(jax.vmap(_is_fixed_point))
+    free = np.stack([m[1] for m in random_maps])
+    src = np.stack([m[2] for m in random_maps])
+    floor = np.where(free, 0.0, UNREACHABLE).astype(np.float32)
+    rng = np.random.default_rng(9)
+    fields = [solved.astype(np.float32)]
+    for bump in ("ulp", 1e-3, 0.5):
+        u = solved.astype(np.float32).copy()
+        for k in range(len(u)):
+            cells = np.argwhere(reachable(u[k]) & free[k] & ~src[k])
+            r, c = cells[rng.integers(len(cells))]
+            u[k, r, c] = np.nextafter(u[k, r, c], np.float32(np.inf)) if bump == "ulp" else u[k, r, c] + bump
+        fields.append(u)
+    for u in fields:
+        unchanged = np.all(np.asarray(one_round(free, src, u)) == u, axis=(1, 2))
+        np.testing.assert_array_equal(np.asarray(check(u, floor)), unchanged)
+    assert np.asarray(check(fields[0], floor)).mean() > 0.8 and not np.asarray(check(fields[1], floor)).any()
+
+
 def test_compiles_once_per_shape():
     traces = []
 

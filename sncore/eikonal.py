@@ -8,7 +8,11 @@ visits cells so that the upwind neighbours of a cell are done first; within one
 sweep all cells of an anti-diagonal are independent, so a sweep is a
 ``lax.scan`` over the H + W - 1 diagonals of a sheared copy of the grid. One
 round is the four sweep directions; rounds repeat in a ``lax.while_loop`` until
-the largest update falls below ``tol`` or ``max_rounds`` is reached.
+the largest update falls below ``tol`` or ``max_rounds`` is reached. A field that
+no update can change any more (tested in one vectorised pass) ends the loop
+early: the sweeps that would only confirm it are skipped, with the same result.
+On XLA:CPU a sweep costs about 0.6 us per diagonal whatever its length (the
+per-kernel cost of the loop body), so the rounds, not the cells, set the time.
 
 Units: distances are in cells. Cells that are blocked or cannot be reached hold
 ``UNREACHABLE`` (a large finite value, never inf, so that the upwind update

@@ -114,7 +114,7 @@ def _sweep(sheared, floor, reverse: bool):
 
 
 def _is_fixed_point(u, floor):
-    """True where no cell of u [H, W] would change under the sweep update (the same expression
+    """True when no cell of u [H, W] would change under the sweep update (the same expression
     as in ``_sweep``, with every neighbour at its value in u; off the grid is UNREACHABLE)."""
     h, w = u.shape
     pad_r = jnp.full((1, w), UNREACHABLE, u.dtype)

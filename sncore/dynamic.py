@@ -45,10 +45,10 @@ def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
     the new layer.
 
     Every stamp of a step carries the same value, so the order of the scatter does not matter:
-    only the disks that are on are scattered (packed to the front, ``_CHUNK`` at a time), over
-    the offsets of the smallest table that holds the largest of their radii (a real branch; one
-    episode after another under ``vmap``). Cells and values are those of scattering every disk
-    over the max_r table.
+    only the disks that are on are scattered (packed to the front, ``_CHUNK`` at a time), over the
+    offsets (nearest first, ``_OFF_CHUNK`` at a time) that the largest of their radii can reach
+    (one episode after another under ``vmap``). Cells and values are those of scattering every
+    disk over the max_r table.
     """
     return _sequential_stamp(int(max_r))(expire, jnp.asarray(centres, jnp.float32),
                                          jnp.asarray(radii, jnp.float32), jnp.asarray(mask, bool),
@@ -56,6 +56,17 @@ def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
 
 
 _CHUNK = 16  # disks scattered per loop step
+_OFF_CHUNK = 32  # offsets scattered per loop step
+
+
+@functools.lru_cache(maxsize=16)
+def _offsets_by_distance(max_r: int):
+    """``disk_offsets(max_r)`` nearest first, padded to a multiple of _OFF_CHUNK (dist inf)."""
+    dr, dc, dist = disk_offsets(max_r)
+    o = np.argsort(dist, kind="stable")
+    pad = -len(o) % _OFF_CHUNK
+    return (np.concatenate([dr[o], np.zeros(pad, np.int32)]), np.concatenate([dc[o], np.zeros(pad, np.int32)]),
+            np.concatenate([dist[o], np.full(pad, np.inf, np.float32)]))
 
 
 def _stamp(expire, centres, radii, mask, t, t_decay, max_r: int):
@@ -65,34 +76,27 @@ def _stamp(expire, centres, radii, mask, t, t_decay, max_r: int):
     on = mask & (radii >= 0)  # a NaN or negative radius covers no cell
     n_on = jnp.sum(on.astype(jnp.int32))
     order = jnp.argsort(~on, stable=True)  # the disks that are on first
-    c0 = jnp.round(centres[order]).astype(jnp.int32)
-    rad = radii[order]
-    n_chunks = -(-P // _CHUNK)
-    pad = n_chunks * _CHUNK - P
-    c0 = jnp.concatenate([c0, jnp.zeros((pad, 2), jnp.int32)])
-    rad = jnp.concatenate([rad, jnp.full((pad,), -1.0, jnp.float32)])
-    # smallest table radius R with R >= every radius that is on (cells within R of the centre
-    # hold every cell within a smaller radius: squared distances are integers)
-    need = jnp.max(jnp.where(on, radii, 0.0))
-    R = jnp.clip(jnp.ceil(need), 0, max_r).astype(jnp.int32)
+    pad = -P % _CHUNK
+    c0 = jnp.concatenate([jnp.round(centres[order]).astype(jnp.int32), jnp.zeros((pad, 2), jnp.int32)])
+    rad = jnp.concatenate([radii[order], jnp.full((pad,), -1.0, jnp.float32)])
+    dr, dc, dist = (jnp.asarray(a) for a in _offsets_by_distance(max_r))
+    # the offsets within the largest radius that is on come first
+    n_off = jnp.sum(dist <= jnp.max(jnp.where(on, radii, -1.0)))
 
-    def scatter_with(table_r):
-        dr, dc, dist = (jnp.asarray(a) for a in disk_offsets(table_r))
+    def chunk(kd, ko, layer):
+        cc = jax.lax.dynamic_slice_in_dim(c0, kd * _CHUNK, _CHUNK)
+        rr = jax.lax.dynamic_slice_in_dim(rad, kd * _CHUNK, _CHUNK)
+        odr, odc, od = (jax.lax.dynamic_slice_in_dim(a, ko * _OFF_CHUNK, _OFF_CHUNK) for a in (dr, dc, dist))
+        live = (kd * _CHUNK + jnp.arange(_CHUNK)) < n_on
+        r = cc[:, 1, None] + odr[None]
+        c = cc[:, 0, None] + odc[None]
+        ok = live[:, None] & (od[None] <= rr[:, None]) & (r >= 0) & (r < M) & (c >= 0) & (c < M)
+        val = jnp.where(ok, until, jnp.asarray(-1, layer.dtype))
+        return layer.at[jnp.clip(r, 0, M - 1), jnp.clip(c, 0, M - 1)].max(val)
 
-        def chunk(k, layer):
-            cc = jax.lax.dynamic_slice_in_dim(c0, k * _CHUNK, _CHUNK)
-            rr = jax.lax.dynamic_slice_in_dim(rad, k * _CHUNK, _CHUNK)
-            live = (k * _CHUNK + jnp.arange(_CHUNK)) < n_on
-            r = cc[:, 1, None] + dr[None]
-            c = cc[:, 0, None] + dc[None]
-            ok = live[:, None] & (dist[None] <= rr[:, None]) & (r >= 0) & (r < M) & (c >= 0) & (c < M)
-            val = jnp.where(ok, until, jnp.asarray(-1, layer.dtype))
-            return layer.at[jnp.clip(r, 0, M - 1), jnp.clip(c, 0, M - 1)].max(val)
-
-        return lambda layer: jax.lax.fori_loop(0, -(-n_on // _CHUNK), chunk, layer)
-
-    branches = [scatter_with(r) for r in range(max_r + 1)]
-    return jax.lax.switch(R, branches, expire)  # no disk on: zero loop steps
+    n_off_chunks = -(-n_off // _OFF_CHUNK)
+    return jax.lax.fori_loop(0, -(-n_on // _CHUNK), lambda kd, layer: jax.lax.fori_loop(
+        0, n_off_chunks, lambda ko, l2: chunk(kd, ko, l2), layer), expire)
 
 
 @functools.lru_cache(maxsize=16)

@@ -142,7 +142,7 @@ def test_stamping_matches_every_disk_over_the_largest_offset_table():
     their radii: the same cells as scattering every disk over the max_r table, for mixed radii
     (integers, just above and below them, zero), masks, centres off the map and under vmap."""
     rng = np.random.default_rng(3)
-    M, P, max_r = 48, 40, 10
+    M, P, max_r = 96, 16, 10  # sparse enough that a missed cell is not covered by another disk
     cases = []
     for k in range(6):
         centres = rng.uniform(-6, M + 6, (P, 2)).astype(np.float32)

@@ -56,6 +56,18 @@ def camera_rays(cam):
         lambda a: a.reshape(cam.height, cam.width)
 
 
+def _axis_lines(p, d, res):
+    """One axis of the rays [w] from p (m) with direction component d: (b, s, g, safe_d) for
+    ``_line_crossings``. The grid lines are at (c + 1/2) res, g = p / res + 1/2 in line units; the
+    first line ahead is b, then every s (ceil - 1 backwards: an origin exactly on a line is
+    leaving it, so its first line back is the one before)."""
+    g = p / res + 0.5
+    b = jnp.where(d > 0, jnp.floor(g) + 1.0, jnp.ceil(g) - 1.0)
+    s = jnp.where(d > 0, 1.0, -1.0)
+    safe_d = jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
+    return b, s, g, safe_d
+
+
 def _line_crossings(b, s, g, safe_d, res, j):
     """Distances (m) along the rays [w] to their j-th grid line of one axis ahead (inf where
     not ahead); j float [..., K] broadcast against [w, 1]. Increasing in j."""
@@ -91,16 +103,8 @@ def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
     x0, y0 = origin_xy
     dx, dy = heading_dirs[:, 0], heading_dirs[:, 1]  # [w]
     k = jnp.arange(n_cross, dtype=jnp.float32)
-    # next grid lines in x: first boundary ahead, then every res (ceil - 1 backwards: an origin
-    # exactly on a line is leaving it, so its first line back is the one before)
-    gx = x0 / res + 0.5
-    bx = jnp.where(dx > 0, jnp.floor(gx) + 1.0, jnp.ceil(gx) - 1.0)
-    gy = y0 / res + 0.5
-    by = jnp.where(dy > 0, jnp.floor(gy) + 1.0, jnp.ceil(gy) - 1.0)
-    sx = jnp.where(dx > 0, 1.0, -1.0)
-    sy = jnp.where(dy > 0, 1.0, -1.0)
-    safe_dx = jnp.where(jnp.abs(dx) < 1e-9, 1e-9, dx)
-    safe_dy = jnp.where(jnp.abs(dy) < 1e-9, 1e-9, dy)
+    bx, sx, gx, safe_dx = _axis_lines(x0, dx, res)
+    by, sy, gy, safe_dy = _axis_lines(y0, dy, res)
     tx = _line_crossings(bx, sx, gx, safe_dx, res, k[None, :])  # [w, K], sorted
     ty = _line_crossings(by, sy, gy, safe_dy, res, k[None, :])
     # Merge the two sorted lists instead of sorting (a sort of [w, 2K] was most of the cost):

@@ -192,10 +192,7 @@ def test_the_merge_is_the_sort_of_both_lists_bit_for_bit():
         t, dirs, _ = _crossings(origin, rng.uniform(-math.pi, math.pi))
         lists = []
         for p, d in zip(origin, jnp.asarray(dirs, jnp.float32).T):
-            g = jnp.float32(p) / RES + 0.5
-            b = jnp.where(d > 0, jnp.floor(g) + 1.0, jnp.ceil(g) - 1.0)
-            safe = jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
-            lists.append(np.asarray(raycast._line_crossings(b, jnp.where(d > 0, 1.0, -1.0), g, safe, RES, k)))
+            lists.append(np.asarray(raycast._line_crossings(*raycast._axis_lines(jnp.float32(p), d, RES), RES, k)))
         np.testing.assert_array_equal(t, np.sort(np.concatenate(lists, 1), 1)[:, :120])
 
 
@@ -206,10 +203,7 @@ def test_the_rank_counts_ties_as_searchsorted_does():
 
     rng = np.random.default_rng(6)
     d = jnp.asarray(np.stack([np.cos(a) for a in rng.uniform(-math.pi, math.pi, 8)]), jnp.float32)
-    g = jnp.float32(rng.uniform(0, 40)) / RES * RES + 0.5
-    b = jnp.where(d > 0, jnp.floor(g) + 1.0, jnp.ceil(g) - 1.0)
-    s = jnp.where(d > 0, 1.0, -1.0)
-    safe = jnp.where(jnp.abs(d) < 1e-9, 1e-9, d)
+    b, s, g, safe = raycast._axis_lines(jnp.float32(rng.uniform(0, 2)), d, RES)
     n = 50
     lst = raycast._line_crossings(b, s, g, safe, RES, jnp.arange(n, dtype=jnp.float32)[None])
     mid = 0.5 * (lst[:, 1:] + lst[:, :-1])

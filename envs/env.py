@@ -172,7 +172,7 @@ class SocialNavEnv(Env):
     def sim_step(self, sim: SimState, action) -> SimState:
         cfg, rc = self.cfg, self.cfg.robot
         k_h, k_next = jax.random.split(sim.key)
-        x, y, th = sim.pose[0], sim.pose[1], sim.pose[2]
+        th = sim.pose[2]
         turn = jnp.deg2rad(rc.turn_deg)
         th_new = _wrap(th + jnp.where(action == LEFT, turn, 0.0) - jnp.where(action == RIGHT, turn, 0.0))
         fwd = action == FORWARD

@@ -10,7 +10,10 @@ count, any device count and with or without refilling.
 A run is a sequence of compiled *segments* of at most ``segment_steps`` steps; between two
 segments the host reads how many episodes have finished (progress with an ETA). The pool is
 split over the JAX devices (``shard_map``): device ``d`` runs a contiguous block of episodes
-with its own slots, so the same code runs on 1 or several CPU devices or GPUs.
+with its own slots, so the same code runs on 1 or several CPU devices or GPUs. After
+``jax.distributed.initialize()`` (several processes, e.g. one per host) the blocks are laid out
+over every process's local devices in process order; each process runs its own blocks and the
+results are gathered (``process_allgather``), so every process returns the whole run.
 """
 
 from __future__ import annotations
@@ -181,7 +184,7 @@ def _compiled(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int):
     seg_d = lambda c, k, n, p, s: segment(c, k, n[0], p, s)  # noqa: E731
     if n_dev == 1:
         return jax.jit(init_d), jax.jit(seg_d, donate_argnums=0)
-    mesh = Mesh(np.array(jax.devices()[:n_dev]), ("d",))
+    mesh = Mesh(np.array(jax.local_devices()[:n_dev]), ("d",))
     B, R = PartitionSpec("d"), PartitionSpec()
     init_s = jax.shard_map(init_d, mesh=mesh, in_specs=(B, B, R), out_specs=B, check_vma=False)
     seg_s = jax.shard_map(seg_d, mesh=mesh, in_specs=(B, B, B, R, R), out_specs=B, check_vma=False)
@@ -205,30 +208,47 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     """
     keys = jnp.asarray(keys)
     E = int(keys.shape[0])
-    n_dev = max(1, min(devices or len(jax.devices()), len(jax.devices()), E))
-    e_loc = -(-E // n_dev)
-    s_loc = max(1, min(-(-slots // n_dev), e_loc))
-    pad = e_loc * n_dev - E
+    n_proc, proc = jax.process_count(), jax.process_index()
+    n_local = len(jax.local_devices())
+    # devices per process, the same in every process; the run is laid out as on n_proc * n_dev devices
+    n_dev = max(1, min(devices or n_local, n_local, -(-E // n_proc)))
+    e_loc = -(-E // (n_proc * n_dev))
+    s_loc = max(1, min(-(-slots // (n_proc * n_dev)), e_loc))
+    first = proc * n_dev * e_loc  # this process's blocks: global devices proc * n_dev ... + n_dev - 1
+    keys = keys[first:first + n_dev * e_loc]
+    pad = n_dev * e_loc - int(keys.shape[0])
     if pad:
-        keys = jnp.concatenate([keys, jnp.broadcast_to(keys[:1], (pad,) + keys.shape[1:])])
-    n_valid = np.clip(E - e_loc * np.arange(n_dev), 0, e_loc).astype(np.int32)
+        fill = keys[:1] if keys.shape[0] else jnp.zeros((1, 2), jnp.uint32)
+        keys = jnp.concatenate([keys, jnp.broadcast_to(fill, (pad,) + fill.shape[1:]).astype(keys.dtype)])
+    n_valid = np.clip(E - e_loc * (proc * n_dev + np.arange(n_dev)), 0, e_loc).astype(np.int32)
     if not policy.reads_depth:
         env = env.without_depth()
     init, segment = _compiled(env, policy.init, policy.act, record, s_loc, n_dev)
     carry = init(keys, n_valid, policy.params)
     while True:
         carry = segment(carry, keys, n_valid, policy.params, jnp.int32(segment_steps))
-        done = int(np.sum(np.asarray(carry.done)))
+        done = np.sum(np.asarray(carry.done))
+        if n_proc > 1:  # every process steps until the whole run is done: progress is global
+            done = np.sum(_allgather(np.asarray(done, np.int64)))
         if on_progress is not None:
-            on_progress(done)
+            on_progress(int(done))
         if done >= E:
             break
-    out = jax.tree_util.tree_map(lambda x: np.asarray(x)[:E] if x.shape[0] == e_loc * n_dev else np.asarray(x),
-                                 carry.out)
+    out = jax.tree_util.tree_map(np.asarray, carry.out)  # every leaf is per episode: [n_dev * e_loc, ...]
+    if n_proc > 1:
+        out = jax.tree_util.tree_map(lambda x: _allgather(x, tiled=True), out)
+    out = jax.tree_util.tree_map(lambda x: x[:E], out)
     out["metrics"] = {k: np.asarray(v) for k, v in episode_metrics(
         out["success"], out["collided"], out["geodesic_m"], out["path_m"], out["steps"],
         out["psc_steps"], out["has_humans"], out["min_human_m"], out["bumps"]).items()}
     return out
+
+
+def _allgather(x, tiled: bool = False):
+    """Every process's ``x``, concatenated along axis 0 in process order (``tiled``) or stacked."""
+    from jax.experimental import multihost_utils
+
+    return np.asarray(multihost_utils.process_allgather(x, tiled=tiled))
 
 
 def rollout_batch(env, policy, keys, record: bool = False, slots: int | None = None):

@@ -54,12 +54,14 @@ def bar_chart(doc, path, metric: str = "Final"):
 
 def run(args) -> int:
     from experiments.evaluate import check_common, run_evaluation
+    from experiments.hosts import is_main
 
     methods = [FULL] + VARIANTS
     args.paired_with = FULL
     check_common(args, methods)
     doc = run_evaluation(args, methods, label="ablation")
-    bar_chart(doc, pathlib.Path(args.out) / "ablation.png")
+    if is_main():
+        bar_chart(doc, pathlib.Path(args.out) / "ablation.png")
     return 0
 
 

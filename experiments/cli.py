@@ -29,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         ablation,
         bench,
         evaluate,
+        hosts,
         predict_eval,
         render,
         sweep,
@@ -36,6 +37,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
+    hosts.add_flags(p)
     sub = p.add_subparsers(dest="command", required=True)
     bench.add_parser(sub)
     evaluate.add_parser(sub)
@@ -66,6 +68,11 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        from experiments import hosts
+
+        dist = hosts.check_flags(args)
+        if dist is not None:
+            hosts.start(dist)
         return int(args.func(args) or 0)
     except ValueError as e:  # configuration and input errors: one clear line, no traceback
         print(f"snmap {args.command}: error: {e}", file=sys.stderr)

@@ -10,6 +10,7 @@ import pathlib
 
 import numpy as np
 
+from experiments.hosts import agree, is_main
 from experiments.methods import _policy_static, method_registry, parse_params
 from experiments.progress import Progress
 from experiments.stats import METRICS
@@ -84,7 +85,7 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
         if points_dir is not None and save_dir is None:
             fp = fingerprint + _params_digest(name, params)
             point = pathlib.Path(points_dir) / f"{name.replace('/', '_')}-seed{seed}-{fp}.npz"
-            if point.exists():
+            if agree(int(point.exists()), f"finished points ({point.name})"):
                 with np.load(point) as z:
                     out = {"metrics": {k[2:]: z[k] for k in z.files if k.startswith("m_")},
                            **{k[2:]: z[k] for k in z.files if k.startswith("r_")}}
@@ -96,13 +97,13 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
             out = run_episodes(env, policy, keys, slots=batch, record=save_dir is not None,
                                on_progress=bar.set)
         results[name] = (out["metrics"], out)
-        if point is not None:
+        if point is not None and is_main():
             point.parent.mkdir(parents=True, exist_ok=True)
             tmp = point.with_name(point.stem + ".tmp.npz")
             np.savez(tmp, **{f"m_{k}": np.asarray(v) for k, v in out["metrics"].items()},
                      **{f"r_{k}": np.asarray(out[k]) for k in ("ok", "redraws")})
             os.replace(tmp, point)
-        if save_dir is not None:
+        if save_dir is not None and is_main():
             _save(save_dir / f"episodes-{name.replace('/', '_')}{tag}.npz", [out], env)
     return results
 
@@ -153,7 +154,10 @@ def _save(path, chunks, env):
 
 
 def write_atomic(path, text: str):
-    """Write a file so that a killed run leaves the old file or the new one, never half."""
+    """Write a file so that a killed run leaves the old file or the new one, never half
+    (in process 0 only, in a run of several processes)."""
+    if not is_main():
+        return
     path = pathlib.Path(path)
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(text)

@@ -19,6 +19,11 @@ class Progress:
     def __enter__(self):
         from tqdm.auto import tqdm
 
+        from experiments.hosts import is_main
+
+        if not is_main():  # in a run of several processes, process 0 shows the (global) progress
+            return self
+
         self._bar = tqdm(total=self.total, desc=self.label, file=self.stream, unit=self.unit, unit_scale=self.unit != "ep", dynamic_ncols=True,
                          mininterval=0.2)
         return self

@@ -16,6 +16,7 @@ import dataclasses
 import itertools
 import json
 import pathlib
+import zlib
 
 import numpy as np
 
@@ -125,6 +126,7 @@ def _save(fig, path):
 def run(args) -> int:
     from envs.rollout import run_episodes
     from experiments.evaluate import build_env, check_common, episode_keys, method_registry, write_atomic
+    from experiments.hosts import agree, is_main
     from experiments.stats import paired
     from sncore.config import PolicyConfig, parse_set
 
@@ -158,6 +160,7 @@ def run(args) -> int:
         points.append(PAPER_POINT)  # needed for the paired difference of the best point
     done = _read_rows(out)
     todo = [p for p in points if _key(*p) not in done]
+    agree(zlib.crc32(" ".join(_key(*p) for p in todo).encode()), "finished points (points/*.npz)")
     keys = [episode_keys(s, args.episodes) for s in seeds]
     seed_of = np.repeat(seeds, args.episodes)
     factory = method_registry()["socialnav_map"]
@@ -178,10 +181,11 @@ def run(args) -> int:
                 o = run_episodes(env, pol, k, slots=args.batch, on_progress=lambda n, f=first: bar.set(f + n))
                 per.append(o["metrics"])
             per = {m: np.concatenate([p[m] for p in per]) for m in METRICS}
-            tmp = out / "points" / (_key(r, a) + ".tmp.npz")
-            np.savez(tmp, r_human=r, alpha=a, **per)
-            tmp.replace(out / "points" / (_key(r, a) + ".npz"))
-            done[_key(r, a)] = np.load(out / "points" / (_key(r, a) + ".npz"))
+            if is_main():
+                tmp = out / "points" / (_key(r, a) + ".tmp.npz")
+                np.savez(tmp, r_human=r, alpha=a, **per)
+                tmp.replace(out / "points" / (_key(r, a) + ".npz"))
+            done[_key(r, a)] = {"r_human": np.float64(r), "alpha": np.float64(a), **per}
             _write_csv(out / "sweep.csv", grid_rows())
     rows = grid_rows()
     _write_csv(out / "sweep.csv", rows)
@@ -193,7 +197,8 @@ def run(args) -> int:
     write_atomic(out / "best.json", json.dumps({"best": {"r_human": best[0], "alpha": best[1]},
                                                  "best_metrics": best_row, "paper_point": list(PAPER_POINT),
                                                  "paired_difference_from_paper_point": diff}, indent=2))
-    plot(rows, rs, als, out, best)
+    if is_main():
+        plot(rows, rs, als, out, best)
     print(f"\nbest Final {100 * best_row['Final']:.2f} at r_human {best[0]}, alpha {best[1]}; "
           f"paired difference from the paper's {PAPER_POINT}: {100 * diff['Final']['mean']:+.2f} "
           f"[{100 * diff['Final']['boot95'][0]:+.2f}, {100 * diff['Final']['boot95'][1]:+.2f}] (x100)")

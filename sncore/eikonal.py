@@ -296,7 +296,7 @@ def distance_field_batch(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
     _check_shapes(free, source)
     if free.ndim != 3:
         raise ValueError(f"free must be bool[B, H, W]; got shape {free.shape}")
-    devices = tuple(jax.devices() if devices is None else devices)
+    devices = tuple(jax.local_devices() if devices is None else devices)
     return _batch_fn(int(max_rounds), float(tol), devices)(free, source)
 
 

@@ -191,6 +191,23 @@ def _compiled(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int):
     return jax.jit(init_s), jax.jit(seg_s, donate_argnums=0)
 
 
+def _layout(E: int, slots: int, devices: int | None):
+    """(processes, this process, devices per process, episodes per device, slots per device)."""
+    n_proc, proc = jax.process_count(), jax.process_index()
+    n_local = len(jax.local_devices())
+    # devices per process, the same in every process; the run is laid out as on n_proc * n_dev devices
+    n_dev = max(1, min(devices or n_local, n_local, -(-E // n_proc)))
+    e_loc = -(-E // (n_proc * n_dev))
+    s_loc = max(1, min(-(-slots // (n_proc * n_dev)), e_loc))
+    return n_proc, proc, n_dev, e_loc, s_loc
+
+
+def _programs(env, policy, record, s_loc, n_dev):
+    if not policy.reads_depth:
+        env = env.without_depth()
+    return _compiled(env, policy.init, policy.act, record, s_loc, n_dev)
+
+
 def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devices: int | None = None,
                  segment_steps: int = 25, on_progress=None):
     """Run episode ``i`` from ``keys[i]`` for every i; numpy per-episode results.
@@ -208,12 +225,7 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     """
     keys = jnp.asarray(keys)
     E = int(keys.shape[0])
-    n_proc, proc = jax.process_count(), jax.process_index()
-    n_local = len(jax.local_devices())
-    # devices per process, the same in every process; the run is laid out as on n_proc * n_dev devices
-    n_dev = max(1, min(devices or n_local, n_local, -(-E // n_proc)))
-    e_loc = -(-E // (n_proc * n_dev))
-    s_loc = max(1, min(-(-slots // (n_proc * n_dev)), e_loc))
+    n_proc, proc, n_dev, e_loc, s_loc = _layout(E, slots, devices)
     first = proc * n_dev * e_loc  # this process's blocks: global devices proc * n_dev ... + n_dev - 1
     keys = keys[first:first + n_dev * e_loc]
     pad = n_dev * e_loc - int(keys.shape[0])
@@ -221,19 +233,27 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
         fill = keys[:1] if keys.shape[0] else jnp.zeros((1, 2), jnp.uint32)
         keys = jnp.concatenate([keys, jnp.broadcast_to(fill, (pad,) + fill.shape[1:]).astype(keys.dtype)])
     n_valid = np.clip(E - e_loc * (proc * n_dev + np.arange(n_dev)), 0, e_loc).astype(np.int32)
-    if not policy.reads_depth:
-        env = env.without_depth()
-    init, segment = _compiled(env, policy.init, policy.act, record, s_loc, n_dev)
+    init, segment = _programs(env, policy, record, s_loc, n_dev)
     carry = init(keys, n_valid, policy.params)
+    # a device takes at most one loop step per step of its episodes plus one per refill
+    most = e_loc * (env.cfg.max_steps + 2) + 1
+    stepped = 0
     while True:
         carry = segment(carry, keys, n_valid, policy.params, jnp.int32(segment_steps))
-        done = np.sum(np.asarray(carry.done))
+        t = np.asarray(carry.t)
+        done, moved = np.sum(np.asarray(carry.done)), np.sum(t, dtype=np.int64)
         if n_proc > 1:  # every process steps until the whole run is done: progress is global
-            done = np.sum(_allgather(np.asarray(done, np.int64)))
+            done, moved = np.sum(_allgather(np.array([done, moved], np.int64)), axis=0)
         if on_progress is not None:
             on_progress(int(done))
         if done >= E:
             break
+        # a bug must fail loudly, not spin: nothing stepped although episodes are unfinished,
+        # or a device stepped more than its episodes can take
+        if moved == stepped or t.max() > most:
+            raise RuntimeError(f"episode pool stalled: {E - int(done)} of {E} episodes unfinished after "
+                               f"{int(t.max())} loop steps (at most {most}); this is a bug in the pool")
+        stepped = moved
     out = jax.tree_util.tree_map(np.asarray, carry.out)  # every leaf is per episode: [n_dev * e_loc, ...]
     if n_proc > 1:
         out = jax.tree_util.tree_map(lambda x: _allgather(x, tiled=True), out)

@@ -218,12 +218,17 @@ def pool_env():
                                                   area_per_human_m2=8.0), max_steps=60))
 
 
-def test_pool_results_do_not_depend_on_slots_or_devices(pool_env):
+@pytest.fixture(scope="module")
+def pool_astar(pool_env):  # one policy object: the tests below share its compiled pool programs
     from envs.baselines.astar import astar
 
     env = pool_env
+    return astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
+
+
+def test_pool_results_do_not_depend_on_slots_or_devices(pool_env, pool_astar):
+    env, pol = pool_env, pool_astar
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))
-    pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
     runs = [run_episodes(env, pol, keys, slots=s, devices=d, record=True) for s, d in
             [(10, 2), (3, 2), (1, 1)]]
     ref = runs[0]
@@ -276,3 +281,22 @@ def test_reacting_humans_wait_for_the_robot_close_ahead(react):
     behind = jnp.array([0.4, 3.2])
     hs3 = jax.jit(lambda k, hs: step_humans(k, hs, ep, behind, env.cfg, env.res, env.f))(jax.random.PRNGKey(0), hs)
     assert float(jnp.linalg.norm(hs3.xy[0] - hs.xy[0])) > 0.05
+
+
+@pytest.mark.parametrize("bug", ["loses finished episodes", "never ends an episode"])
+def test_a_broken_pool_fails_instead_of_spinning(pool_env, pool_astar, monkeypatch, bug):
+    from envs import rollout
+
+    env, pol = pool_env, pool_astar
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))  # as above: one program
+    real = rollout._compiled
+
+    def broken(*a):  # the finished count never rises, or the loop steps on past any episode's end
+        init, segment = real(*a)
+        if bug == "loses finished episodes":
+            return init, lambda c, *b: (lambda n: n.replace(done=n.done * 0))(segment(c, *b))
+        return init, lambda c, *b: (lambda n: n.replace(t=n.t + 10_000))(segment(c, *b))
+
+    monkeypatch.setattr(rollout, "_compiled", broken)
+    with pytest.raises(RuntimeError, match="stalled: 10 of 10" if bug[0] == "l" else "episode pool stalled"):
+        run_episodes(env, pol, keys, slots=3, devices=2, record=True)

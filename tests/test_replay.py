@@ -95,7 +95,7 @@ def test_evaluate_runs_on_a_replayed_crowd(tmp_path):
     assert r["scenario"]["config"]["scene"]["scenario"] == "ethucy"
     assert "NaN" not in (out / "results.json").read_text()
     ep = np.load(out / "episodes-astar.npz")
-    pres, valid, steps = ep["human_present"], ep["human_valid"], ep["steps"]
+    pres, valid = ep["human_present"], ep["human_valid"]
     assert pres.shape == ep["humans"].shape[:3] and pres.shape[2] == 16
     assert not (pres & ~valid[:, None]).any()  # only the episode's pedestrians are ever present
     assert pres[:, 0].sum() >= 1  # someone is in the plaza at the start

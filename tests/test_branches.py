@@ -1,6 +1,7 @@
 """Branches of the policy, the planner and the simulator that a wrong implementation would break:
 hand-built cases with known answers and independent references (scikit-image)."""
 
+import functools
 import math
 
 import numpy as np
@@ -189,15 +190,22 @@ def wall_env():
     return SocialNavEnv(SMALL, heights=hm)
 
 
+@functools.lru_cache(maxsize=None)
+def _jitted(env):
+    """(reset, observe, step) of ``env``, compiled once for all the tests that use it."""
+    return jax.jit(env.reset), jax.jit(env.observe), jax.jit(env.step)
+
+
 def _at(env, pose):
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    reset, observe, _ = _jitted(env)
+    s = reset(jax.random.PRNGKey(0))
     sim = s.pipeline_state.replace(pose=jnp.asarray(pose, jnp.float32))
-    return s.replace(pipeline_state=sim, obs=env.observe(sim))
+    return s.replace(pipeline_state=sim, obs=observe(sim))
 
 
 def test_forward_into_a_wall_slides_along_it_and_counts_bumps(wall_env):
     env = wall_env
-    step = jax.jit(env.step)
+    step = _jitted(env)[2]
     f = env.cfg.robot.forward_m
     # 45 deg into the wall, close to it: the x part is blocked, the step slides along y
     s = _at(env, [4.0 - 0.025 - 0.25 - 0.08, 3.0, math.pi / 4])
@@ -226,7 +234,7 @@ def test_forward_into_a_wall_slides_along_it_and_counts_bumps(wall_env):
 def test_turning_never_blocks_and_right_turns_clockwise(wall_env):
     env = wall_env
     s = _at(env, [2.0, 3.0, 0.0])
-    s2 = jax.jit(env.step)(s, RIGHT)
+    s2 = _jitted(env)[2](s, RIGHT)
     assert not bool(s2.pipeline_state.blocked)
     assert float(s2.pipeline_state.pose[2]) == pytest.approx(-math.radians(env.cfg.robot.turn_deg), abs=1e-6)
 

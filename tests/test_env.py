@@ -189,8 +189,10 @@ def test_policies_that_never_read_depth_run_without_the_camera_and_the_same_epis
     seen = rollout_batch(env, pol._replace(reads_depth=True), keys, record=True, slots=3)
     for k in ("success", "collided", "steps", "path_m", "robot", "humans", "actions"):
         np.testing.assert_array_equal(blind[k], seen[k], err_msg=k)
-    assert "depth" not in env.without_depth().reset(keys[0]).obs and env.without_depth() is env.without_depth()
-    assert "depth" in env.reset(keys[0]).obs
+    # (traced, not run: only the observation's keys matter here)
+    assert "depth" not in jax.eval_shape(env.without_depth().reset, keys[0]).obs
+    assert env.without_depth() is env.without_depth()
+    assert "depth" in jax.eval_shape(env.reset, keys[0]).obs
 
     def peeking(params, obs, sim):
         return obs["depth"].sum()

@@ -9,12 +9,33 @@ from __future__ import annotations
 __all__ = ["PPO_METHODS", "method_registry", "parse_params", "socialnav_map"]
 
 
+def method_hyper(variant: str, hyper=None):
+    """The Hyper a SocialNav-Map variant runs with. ``hyper``: a mapping of exact settings, or a
+    Hyper (``--set`` applied to the defaults: its fields that differ from the defaults are the
+    user's settings), or None; the variant's full method supplies the other values."""
+    import dataclasses
+    from collections.abc import Mapping
+
+    from sncore import policy as snm
+    from sncore.config import Hyper
+
+    if hyper is None:
+        over = {}
+    elif isinstance(hyper, Mapping):
+        over = dict(hyper)
+    else:
+        dflt = Hyper()
+        over = {f.name: getattr(hyper, f.name) for f in dataclasses.fields(Hyper)
+                if getattr(hyper, f.name) != getattr(dflt, f.name)}
+    return snm.variant_hyper(variant, over)
+
+
 def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):
     """SocialNav-Map (``sncore.policy``) as a simulator policy; params = its SNMConfig."""
     from envs.baselines import Policy, static_fn
     from sncore import policy as snm
 
-    cfg = snm.make_config(static, hyper, variant)
+    cfg = snm.make_config(static, method_hyper(variant, hyper), variant)
 
     def init(params, obs, sim):
         return snm.init(params, obs)
@@ -26,10 +47,11 @@ def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):
     return Policy(static_fn(init), static_fn(act), cfg)
 
 
-def _policy_static(env):
+def _policy_static(env, variant: str = "socialnav_map"):
+    from sncore import policy as snm
     from sncore.config import PolicyConfig
 
-    return PolicyConfig.for_env(env.cfg)
+    return PolicyConfig.for_env(env.cfg, **snm.variant_static(variant))
 
 
 PPO_METHODS = ("ppo", "ppo_proximity")
@@ -65,5 +87,5 @@ def method_registry(params: dict | None = None):
 
     reg = {name: baseline(name) for name in baselines.REGISTRY}
     for name in VARIANTS:
-        reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(_policy_static(env), hyper, v))(name)
+        reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(_policy_static(env, v), hyper, v))(name)
     return reg

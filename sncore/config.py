@@ -23,7 +23,8 @@ class PolicyConfig:
 
     map_cells: int = 512  # global map edge (cells); ``for_env`` sizes it from the scene (``map_cells_for``)
     resolution_m: float = 0.05
-    window_cells: int = 192  # local planning window edge (9.6 m): smaller than the scene; 128 left detours out (no-human SR 94.1 vs 96.1%)
+    window_cells: int = 192  # local planning window edge (9.6 m): smaller than the scene; 128 left detours out (no-human SR 94.1 vs 96.1%); the released code: 480
+    recentre_every: int = 1  # steps between re-centring the window on the robot (the released code: 10)
     history: int = 10  # positions kept per human for the history predictor
     horizon: int = 10  # predicted steps
     max_humans: int = 6
@@ -50,6 +51,7 @@ class PolicyConfig:
         _check("map_cells", self.map_cells, 32, MAX_MAP_CELLS)
         _check("resolution_m", self.resolution_m, 0.01, 0.5)
         _check("window_cells", self.window_cells, 16, self.map_cells)
+        _check("recentre_every", self.recentre_every, 1, 1000)
         _check("history", self.history, 2, 100)
         _check("horizon", self.horizon, 1, 100)
         _check("max_humans", self.max_humans, 0, 64)
@@ -77,7 +79,7 @@ class PolicyConfig:
         """A PolicyConfig for an ``envs.config.EnvConfig``: its camera, resolution, humans, the
         robot's turn step, and a global map large enough for any start in the scene."""
         res = env_cfg.scene.resolution_m
-        kw.setdefault("window_cells", 192)
+        kw.setdefault("window_cells", PolicyConfig.window_cells)
         base = dict(resolution_m=res, max_humans=env_cfg.humans.max_humans,
                     robot_turn_deg=env_cfg.robot.turn_deg, max_steps=env_cfg.max_steps,
                     map_cells=map_cells_for(env_cfg.scene.size_m, res, kw["window_cells"]))
@@ -117,6 +119,14 @@ class Hyper:
     t_decay: float = 5.0  # steps a dynamic disk lives
     d_step: float = 0.05  # m per predicted step along the heading (0.5 m over 10 steps)
     pred_width: float = 0.25  # m, disk radius around predicted points
+    # Departures from the released code (docs/design.md, "Departures"): each switch or value below
+    # selects the released program's choice; the defaults are snmap's.
+    fusion_points: float = 10.0  # predicted points blended (k <= fusion_points); later ones orientation only (released: 3)
+    pred_decay: float = 5.0  # steps a predicted disk lives (released: 0, rebuilt every step); current positions use t_decay
+    band_footprint: bool = False  # released footprint: lateral samples -0.15..+0.10 m, weighted, disk(3) / disk(1) cells
+    around_cost: float = 0.0  # weight of the released "around" cost added to the field near obstacles (released: 1)
+    released_clearing: bool = False  # clear cells explored and not within a 3x3 of an obstacle hit (released)
+    released_marks: bool = False  # collision marks 2 cells long, width 1 growing by 2 per stuck step up to 5 (released)
     dilation: float = 3.0  # cells, robot footprint for the planner
     goal_dilation: float = 2.0  # cells
     intermediate_goal: bool = True
@@ -140,6 +150,9 @@ class Hyper:
         _check("w_base", float(self.w_base), 0.0, 1.0)
         _check("t_decay", float(self.t_decay), 0.0, 1000.0)
         _check("d_step", float(self.d_step), 0.0, 1.0)
+        _check("fusion_points", float(self.fusion_points), 0.0, float(cfg.horizon))
+        _check("pred_decay", float(self.pred_decay), 0.0, 1000.0)
+        _check("around_cost", float(self.around_cost), 0.0, 100.0)
         _check("dilation", float(self.dilation), 0.0, cfg.max_dilation_cells)
         _check("goal_dilation", float(self.goal_dilation), 0.0, cfg.max_dilation_cells)
         _check("v_lag_decay", float(self.v_lag_decay), 0.0, 1.0)
@@ -151,9 +164,8 @@ class Hyper:
 HYPER_FIELDS = {f.name: f.type for f in dataclasses.fields(Hyper)}
 
 
-def parse_set(items, base: Hyper | None = None) -> Hyper:
-    """Apply ``--set name=value`` strings to a Hyper; errors name the field and its kind."""
-    base = Hyper() if base is None else base
+def parse_set_values(items) -> dict:
+    """``--set name=value`` strings -> {name: value}; errors name the field and its kind."""
     kw = {}
     for it in items or []:
         if "=" not in it:
@@ -171,4 +183,10 @@ def parse_set(items, base: Hyper | None = None) -> Hyper:
                 kw[k] = float(v)
             except ValueError:
                 raise ValueError(f"--set {k} must be a number; got {v!r}") from None
-    return base.replace(**kw)
+    return kw
+
+
+def parse_set(items, base: Hyper | None = None) -> Hyper:
+    """Apply ``--set name=value`` strings to a Hyper; errors name the field and its kind."""
+    base = Hyper() if base is None else base
+    return base.replace(**parse_set_values(items))

@@ -41,18 +41,18 @@ def empty_layer(m: int, dtype=jnp.int32):
 
 def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
     """Stamp disks: cells within radii[p] (cells) of centres[p] (col, row cells) become active
-    through step t + T_decay. centres [P, 2], radii [P] (at most max_r), mask bool[P]. Returns
-    the new layer.
+    through step t + T_decay. centres [P, 2], radii [P] (at most max_r), mask bool[P], t_decay a
+    scalar or [P] (each disk its own life, steps). Returns the new layer.
 
-    Every stamp of a step carries the same value, so the order of the scatter does not matter:
-    only the disks that are on are scattered (packed to the front, ``_CHUNK`` at a time), over the
+    The scatter takes the maximum, so its order does not matter: only the disks that are on are scattered (packed to the front, ``_CHUNK`` at a time), over the
     offsets (nearest first, ``_OFF_CHUNK`` at a time) that the largest of their radii can reach
     (one episode after another under ``vmap``). Cells and values are those of scattering every
     disk over the max_r table.
     """
     return _sequential_stamp(int(max_r))(expire, jnp.asarray(centres, jnp.float32),
                                          jnp.asarray(radii, jnp.float32), jnp.asarray(mask, bool),
-                                         jnp.asarray(t), jnp.asarray(t_decay, jnp.float32))
+                                         jnp.asarray(t), jnp.broadcast_to(jnp.asarray(t_decay, jnp.float32),
+                                                                          jnp.shape(mask)))
 
 
 _CHUNK = 16  # disks scattered per loop step
@@ -72,13 +72,14 @@ def _offsets_by_distance(max_r: int):
 def _stamp(expire, centres, radii, mask, t, t_decay, max_r: int):
     M = expire.shape[0]
     P = centres.shape[0]
-    until = (t + jnp.round(t_decay)).astype(jnp.int32).astype(expire.dtype)
+    until = (t + jnp.round(t_decay)).astype(jnp.int32).astype(expire.dtype)  # [P]
     on = mask & (radii >= 0)  # a NaN or negative radius covers no cell
     n_on = jnp.sum(on.astype(jnp.int32))
     order = jnp.argsort(~on, stable=True)  # the disks that are on first
     pad = -P % _CHUNK
     c0 = jnp.concatenate([jnp.round(centres[order]).astype(jnp.int32), jnp.zeros((pad, 2), jnp.int32)])
     rad = jnp.concatenate([radii[order], jnp.full((pad,), -1.0, jnp.float32)])
+    upto = jnp.concatenate([until[order], jnp.full((pad,), -1, expire.dtype)])
     dr, dc, dist = (jnp.asarray(a) for a in _offsets_by_distance(max_r))
     # the offsets within the largest radius that is on come first
     n_off = jnp.sum(dist <= jnp.max(jnp.where(on, radii, -1.0)))
@@ -86,12 +87,13 @@ def _stamp(expire, centres, radii, mask, t, t_decay, max_r: int):
     def chunk(kd, ko, layer):
         cc = jax.lax.dynamic_slice_in_dim(c0, kd * _CHUNK, _CHUNK)
         rr = jax.lax.dynamic_slice_in_dim(rad, kd * _CHUNK, _CHUNK)
+        uu = jax.lax.dynamic_slice_in_dim(upto, kd * _CHUNK, _CHUNK)
         odr, odc, od = (jax.lax.dynamic_slice_in_dim(a, ko * _OFF_CHUNK, _OFF_CHUNK) for a in (dr, dc, dist))
         live = (kd * _CHUNK + jnp.arange(_CHUNK)) < n_on
         r = cc[:, 1, None] + odr[None]
         c = cc[:, 0, None] + odc[None]
         ok = live[:, None] & (od[None] <= rr[:, None]) & (r >= 0) & (r < M) & (c >= 0) & (c < M)
-        val = jnp.where(ok, until, jnp.asarray(-1, layer.dtype))
+        val = jnp.where(ok, uu[:, None], jnp.asarray(-1, layer.dtype))
         return layer.at[jnp.clip(r, 0, M - 1), jnp.clip(c, 0, M - 1)].max(val)
 
     n_off_chunks = -(-n_off // _OFF_CHUNK)

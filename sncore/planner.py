@@ -16,7 +16,7 @@ import numpy as np
 
 from sncore.eikonal import UNREACHABLE, distance_field
 
-__all__ = ["dilate", "disk_mask", "traversable", "short_term_goal", "choose_action", "trace_path"]
+__all__ = ["dilate", "disk_mask", "traversable", "around_cost", "short_term_goal", "choose_action", "trace_path"]
 
 STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
 
@@ -60,6 +60,31 @@ def traversable(obstacles, agent, goal, dilation, goal_dilation, max_r: int):
     d_min = jnp.min(jnp.where(free, d, jnp.inf))
     source = free & (d <= jnp.maximum(goal_dilation, d_min + goal_dilation))
     return free, source
+
+
+AROUND_HALF_CELLS = 4  # the released band: a 9 x 9 dilation of the obstacles
+
+
+def around_cost(free, half: int = AROUND_HALF_CELLS):
+    """The released planner's extra cost next to obstacles (cells), to add to the distance field.
+
+    Band = traversable cells within a (2 half + 1)^2 square of a blocked cell; d = Euclidean
+    distance (cells) from a band cell to the nearest blocked cell of that square; the cost is
+    max(d over the band) - d in the band, 0 elsewhere: highest against the obstacles, falling to 0
+    at the band's outer edge. free bool[H, W] -> float32[H, W].
+    """
+    H, W = free.shape
+    p = jnp.pad(~free, half)
+    d = jnp.full((H, W), jnp.inf, jnp.float32)
+    for dy in range(-half, half + 1):
+        for dx in range(-half, half + 1):
+            if (dy, dx) == (0, 0):
+                continue
+            hit = p[half + dy:half + dy + H, half + dx:half + dx + W]
+            d = jnp.minimum(d, jnp.where(hit, np.float32(np.hypot(dy, dx)), jnp.inf))
+    band = free & jnp.isfinite(d)
+    dmax = jnp.max(jnp.where(band, d, 0.0))
+    return jnp.where(band, dmax - d, 0.0).astype(jnp.float32)
 
 
 @functools.lru_cache(maxsize=8)

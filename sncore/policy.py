@@ -19,7 +19,8 @@ from sncore import coords, dynamic, planner, prediction, projection
 from sncore.eikonal import distance_field
 from sncore.config import Hyper, PolicyConfig
 
-__all__ = ["SNMConfig", "PolicyState", "init", "act", "make_config", "VARIANTS"]
+__all__ = ["SNMConfig", "PolicyState", "init", "act", "make_config", "variant_hyper", "variant_static", "VARIANTS",
+           "BASES", "ABLATIONS", "DEPARTURES"]
 
 
 @flax.struct.dataclass
@@ -40,23 +41,61 @@ class PolicyState:
     stuck: jax.Array  # int32 consecutive blocked steps
     lost: jax.Array  # int32 consecutive steps without a path
     last: jax.Array  # int32 previous action
+    win_origin: jax.Array  # int32[2] (row, col) of the planning window, re-centred every ``recentre_every`` steps
 
 
-VARIANTS = {
-    "socialnav_map": {},
-    "socialnav_map/no_intermediate_goal": {"intermediate_goal": False},
-    "socialnav_map/no_history": {"history_prediction": False},
-    "socialnav_map/no_orientation": {"orientation_prediction": False},
-    "socialnav_map/no_fusion": {"fusion": False},
-    "socialnav_map/no_dynamic_obstacles": {"dynamic_obstacles": False},
-    "socialnav_map/velocity": {"velocity_predictor": True},
+# The released program's values for every departure (docs/design.md, "Departures"); the
+# quirks the notes name (expired disks erasing walls, the robot's own path forced free over
+# humans, state kept between episodes) are not copied.
+RELEASED_HYPER = {"w_base": 0.1, "alpha": 0.3, "fusion_points": 3.0, "pred_decay": 0.0, "band_footprint": True,
+                  "around_cost": 1.0, "released_clearing": True, "released_marks": True}
+RELEASED_STATIC = {"window_cells": 480, "recentre_every": 10}
+# each departure alone: the released value of one row, everything else snmap's
+DEPARTURES = {
+    "window": ({}, RELEASED_STATIC),  # 480-cell window re-centred every 10 steps (intermediate goal 8 m away)
+    "fusion": ({"w_base": 0.1, "alpha": 0.3, "fusion_points": 3.0}, {}),
+    "footprint": ({"band_footprint": True}, {}),
+    "decay": ({"pred_decay": 0.0}, {}),
+    "around": ({"around_cost": 1.0}, {}),
+    "clearing": ({"released_clearing": True}, {}),
+    "marks": ({"released_marks": True}, {}),
 }
+# full methods: (Hyper values, PolicyConfig values)
+BASES = {"socialnav_map": ({}, {}), "socialnav_map/released": (RELEASED_HYPER, RELEASED_STATIC)}
+BASES.update({f"socialnav_map/released_{k}": v for k, v in DEPARTURES.items()})
+# Table II's variants, each a switch on top of a full method: METHOD/no_...
+ABLATIONS = {"no_intermediate_goal": {"intermediate_goal": False}, "no_history": {"history_prediction": False},
+             "no_orientation": {"orientation_prediction": False}, "no_fusion": {"fusion": False},
+             "no_dynamic_obstacles": {"dynamic_obstacles": False}}
+# name -> (full method, switch)
+VARIANTS = {name: (name, {}) for name in BASES}
+VARIANTS.update({f"{b}/{a}": (b, sw) for b in ("socialnav_map", "socialnav_map/released") for a, sw in ABLATIONS.items()})
+VARIANTS["socialnav_map/velocity"] = ("socialnav_map", {"velocity_predictor": True})
+
+
+def _variant(variant: str):
+    if variant not in VARIANTS:
+        raise ValueError(f"unknown variant {variant!r}; allowed: {sorted(VARIANTS)}")
+    return VARIANTS[variant]
+
+
+def variant_static(variant: str) -> dict:
+    """The PolicyConfig values a variant's full method sets (the released window, say)."""
+    return dict(BASES[_variant(variant)[0]][1])
+
+
+def variant_hyper(variant: str, overrides: dict | None = None) -> Hyper:
+    """The variant's Hyper: its full method's values, then ``overrides`` (a user's settings),
+    then the variant's switch (which always wins)."""
+    base, switch = _variant(variant)
+    return Hyper(**BASES[base][0]).replace(**(overrides or {})).replace(**switch)
 
 
 def make_config(static: PolicyConfig, hyper: Hyper | None = None, variant: str = "socialnav_map") -> SNMConfig:
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; allowed: {sorted(VARIANTS)}")
-    hyper = (Hyper() if hyper is None else hyper).replace(**VARIANTS[variant])
+    """``hyper``: a complete Hyper (the variant's switch is applied on top), or None for the
+    variant's own values (``variant_hyper``)."""
+    _, switch = _variant(variant)
+    hyper = variant_hyper(variant) if hyper is None else hyper.replace(**switch)
     hyper.validate(static)
     return SNMConfig(static=static, hyper=jax.tree_util.tree_map(jnp.asarray, hyper))
 
@@ -68,12 +107,19 @@ def init(config: SNMConfig, obs) -> PolicyState:
                        static=jnp.zeros((M, M), bool), expire=dynamic.empty_layer(M, dynamic.layer_dtype(c.max_steps)),
                        marks=jnp.zeros((M, M), bool), hist_xy=jnp.zeros((N, n, 2), jnp.float32),
                        hist_valid=jnp.zeros((N, n), bool), t=jnp.int32(0), stuck=jnp.int32(0),
-                       lost=jnp.int32(0), last=jnp.int32(planner.FORWARD))
+                       lost=jnp.int32(0), last=jnp.int32(planner.FORWARD), win_origin=jnp.zeros(2, jnp.int32))
 
 
 def _predicted_disks(config, st, obs):
-    """Centres (world m) [P, 2], radii (m) [P], mask [P] of every disk to stamp this step."""
+    """Every disk to stamp this step: centres (world m) [P, 2], radii (cells) [P], mask [P],
+    life (steps) [P]; and the predictions (history, orientation, fused) for drawing.
+
+    A human's current position gets an ``r_human`` disk that lives ``t_decay`` steps; each
+    stamped predicted point a ``pred_width`` disk, or with ``band_footprint`` the released band
+    of small disks across the heading, living ``pred_decay`` steps.
+    """
     h, c = config.hyper, config.static
+    res = c.resolution_m
     xy, heading, valid = obs["humans_xy"], obs["humans_heading"], obs["humans_valid"]
     K = c.horizon
     p_hist, ok_hist = prediction.history_prediction(st.hist_xy, st.hist_valid, K)
@@ -81,7 +127,7 @@ def _predicted_disks(config, st, obs):
     use_h = h.history_prediction & ok_hist  # [N]
     use_o = h.orientation_prediction
     # fused: both on -> blend; one on -> that one alone
-    blended = prediction.fuse(p_hist, ok_hist, p_orient, h.w_base, h.alpha)
+    blended = prediction.fuse(p_hist, ok_hist, p_orient, h.w_base, h.alpha, h.fusion_points)
     fused = jnp.where(use_h[:, None, None] & use_o, blended, jnp.where(use_h[:, None, None], p_hist, p_orient))
     any_pred = use_h | use_o  # [N]
     # without fusion both predictions are stamped, unblended
@@ -98,27 +144,59 @@ def _predicted_disks(config, st, obs):
     first_on = jnp.where(vp, True, first_on)
     second_on = jnp.where(vp, False, second_on)
     N = xy.shape[0]
-    centres = jnp.concatenate([xy[:, None], first, p_orient], axis=1).reshape(-1, 2)
-    on = jnp.concatenate([jnp.ones((N, 1), bool), jnp.broadcast_to(first_on[:, None], (N, K)),
-                          jnp.broadcast_to(second_on[:, None], (N, K))], axis=1)
-    radii = jnp.concatenate([jnp.full((N, 1), h.r_human), jnp.full((N, 2 * K), h.pred_width)], axis=1)
-    mask = on & valid[:, None] & h.dynamic_obstacles
-    return centres, radii.reshape(-1), mask.reshape(-1), (p_hist, p_orient, fused)
+    on = valid[:, None] & h.dynamic_obstacles  # [N, 1]
+    pred = jnp.concatenate([first, p_orient], axis=1)  # [N, 2K, 2]
+    pred_on = jnp.concatenate([jnp.broadcast_to(first_on[:, None], (N, K)),
+                               jnp.broadcast_to(second_on[:, None], (N, K))], axis=1) & on
+    band = h.band_footprint
+    # disk per predicted point (off under the band footprint)
+    centres = [xy, pred.reshape(-1, 2)]
+    radii = [jnp.full((N,), h.r_human / res), jnp.full((N * 2 * K,), h.pred_width / res)]
+    mask = [on[:, 0], (pred_on & ~band).reshape(-1)]
+    life = [jnp.full((N,), h.t_decay), jnp.full((N * 2 * K,), h.pred_decay)]
+    # the released band (off without it)
+    b_xy, b_r = prediction.band_samples(pred, heading, K)  # [N, 2K, S, 2], [N, 2K, S]
+    S = b_r.shape[-1]
+    centres.append(b_xy.reshape(-1, 2))
+    radii.append(b_r.reshape(-1))
+    mask.append((jnp.broadcast_to(pred_on[..., None], b_r.shape) & band & (b_r > 0)).reshape(-1))
+    life.append(jnp.full((N * 2 * K * S,), h.pred_decay))
+    return (jnp.concatenate(centres), jnp.concatenate(radii), jnp.concatenate(mask), jnp.concatenate(life),
+            (p_hist, p_orient, fused))
 
 
-def _mark_collision(marks, agent_cell, heading_map, width, cfg):
-    """Mark cells 0.20-0.25 m ahead of the robot, 2 * width + 1 cells wide."""
+def _mark_collision(marks, agent_cell, heading_map, stuck, released, cfg):
+    """Mark cells ahead of the robot after a blocked forward step (``stuck`` >= 1 consecutive).
+
+    snmap: 0.20 / 0.225 / 0.25 m ahead, 2 min(stuck, 4) + 1 cells wide (3-9). ``released``
+    (traced bool): the released program's 0.20 / 0.25 m, 2 min(stuck - 1, 2) + 1 wide (1, 3, 5)."""
     res = cfg.resolution_m
     ahead = jnp.array([0.20, 0.225, 0.25]) / res
     lat = jnp.arange(-4, 5, dtype=jnp.float32)
     d = jnp.array([jnp.cos(heading_map), jnp.sin(heading_map)])
     n = jnp.array([-d[1], d[0]])
     pts = agent_cell[None, None] + ahead[:, None, None] * d + lat[None, :, None] * n
-    use = jnp.broadcast_to(jnp.abs(lat)[None, :] <= width, (3, 9))
+    width = jnp.where(released, jnp.clip(stuck - 1, 0, 2), jnp.minimum(stuck, 4))
+    row_on = jnp.where(released, jnp.array([True, False, True]), True)
+    use = row_on[:, None] & (jnp.abs(lat)[None, :] <= width)
     rc = jnp.round(pts).astype(jnp.int32).reshape(-1, 2)
     M = cfg.map_cells
     ok = use.ravel() & jnp.all((rc >= 0) & (rc < M), axis=-1)
     return marks.at[jnp.clip(rc[:, 1], 0, M - 1), jnp.clip(rc[:, 0], 0, M - 1)].max(ok)
+
+
+def _window(st, agent, c):
+    """Top-left (row, col) of the planning window: centred on the robot at step 0 and every
+    ``recentre_every`` steps (every step by default); kept in between unless the robot came
+    within the short-term-goal ring (+2 cells) of its edge."""
+    r, col = coords.window_origin(agent, c)
+    if c.recentre_every == 1:
+        return r, col
+    margin = c.ring_outer_cells + 2
+    rel = agent - jnp.stack([st.win_origin[1], st.win_origin[0]]).astype(jnp.float32)
+    near_edge = jnp.any((rel < margin) | (rel > c.window_cells - 1 - margin))
+    due = (st.t % c.recentre_every == 0) | near_edge
+    return jnp.where(due, r, st.win_origin[0]), jnp.where(due, col, st.win_origin[1])
 
 
 def act(config: SNMConfig, st: PolicyState, obs):
@@ -127,24 +205,24 @@ def act(config: SNMConfig, st: PolicyState, obs):
     res, W = c.resolution_m, c.window_cells
     pose = obs["pose"]
     # 1. static map
-    static = projection.update_static_map(st.static, obs["depth"], pose, st.start, c)
+    static = projection.update_static_map(st.static, obs["depth"], pose, st.start, c, h.released_clearing)
     # 2. coordinates
     agent = coords.world_to_map(pose[:2], st.start, c)  # (col, row) map cells
     heading_map = coords.heading_to_map(pose[2], st.start)
     goal = coords.world_to_map(obs["goal"], st.start, c)
     # collision marks for a blocked forward step (wider when stuck repeatedly)
     stuck = jnp.where(obs["blocked"], st.stuck + 1, 0)
-    marks = jnp.where(obs["blocked"], _mark_collision(st.marks, agent, heading_map, jnp.minimum(stuck, 4), c),
+    marks = jnp.where(obs["blocked"], _mark_collision(st.marks, agent, heading_map, stuck, h.released_marks, c),
                       st.marks)
     # 3. prediction and 4. dynamic obstacles
     hist_xy, hist_valid = prediction.push_history(st.hist_xy, st.hist_valid, obs["humans_xy"],
                                                   obs["humans_valid"])
     st = st.replace(hist_xy=hist_xy, hist_valid=hist_valid)
-    centres, radii, mask, preds = _predicted_disks(config, st, obs)
-    expire = dynamic.stamp_disks(st.expire, coords.world_to_map(centres, st.start, c), radii / res, mask,
-                                 st.t, h.t_decay, c.max_disk_cells)
-    # 5. local window and planner
-    r0, c0 = coords.window_origin(agent, c)
+    centres, radii, mask, life, preds = _predicted_disks(config, st, obs)
+    expire = dynamic.stamp_disks(st.expire, coords.world_to_map(centres, st.start, c), radii, mask,
+                                 st.t, life, c.max_disk_cells)
+    # 5. local window (re-centred on the robot every ``recentre_every`` steps) and planner
+    r0, c0 = _window(st, agent, c)
     win = lambda a: jax.lax.dynamic_slice(a, (r0, c0), (W, W))  # noqa: E731
     dyn_w = win(dynamic.active(expire, st.t))
     obstacles = win(static) | dyn_w | win(marks)
@@ -153,13 +231,17 @@ def act(config: SNMConfig, st: PolicyState, obs):
     goal_w = coords.intermediate_goal(agent_l, goal_l, W, h.intermediate_goal)
     free, source = planner.traversable(obstacles, agent_l, goal_w, h.dilation, h.goal_dilation,
                                        c.max_dilation_cells)
-    field = distance_field(free, source)
+    # the released planner's cost next to obstacles, added to the fields the short-term goal
+    # reads (computed only where it is on)
+    around = h.around_cost * jax.lax.cond(h.around_cost > 0, planner.around_cost,
+                                          lambda f: jnp.zeros(f.shape, jnp.float32), free)
+    field = distance_field(free, source) + around
     stg, has_path = planner.short_term_goal(field, agent_l, c.ring_inner_cells, c.ring_outer_cells)
     # Goal cut off from the agent inside the window (an intermediate goal behind a wall):
     # head for the reachable cells nearest it instead. These solves run only then.
     retry = ~has_path
     source2 = planner.snap_to_reachable(free, agent_l, goal_w, h.goal_dilation, retry)
-    field2 = distance_field(free, source2, enabled=retry)
+    field2 = distance_field(free, source2, enabled=retry) + around
     stg2, has_path2 = planner.short_term_goal(field2, agent_l, c.ring_inner_cells, c.ring_outer_cells)
     field = jnp.where(retry, field2, field)
     stg = jnp.where(retry, stg2, stg)
@@ -181,7 +263,7 @@ def act(config: SNMConfig, st: PolicyState, obs):
     action = jnp.where(ok, action, jnp.where(give_up, planner.STOP, planner.LEFT)).astype(jnp.int32)
     marks = jnp.where(ok, marks, False)
     new = st.replace(static=static, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
-                     last=action)
+                     last=action, win_origin=jnp.stack([r0, c0]))
     info = {"window_origin": jnp.stack([r0, c0]), "obstacles": obstacles, "dynamic": dyn_w,
             "field": field, "stg": stg, "goal_window": goal_w, "has_path": has_path,
             "path": planner.trace_path(field, agent_l), "pred_history": preds[0],

@@ -8,7 +8,13 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 __all__ = ["push_history", "history_prediction", "orientation_prediction", "fusion_weights",
-           "fuse", "velocity_prediction"]
+           "fuse", "velocity_prediction", "band_samples"]
+
+# The released footprint of a predicted point: lateral samples (m, left of the heading positive),
+# their weight (1 - 0.5 k / K)(1 - 0.3 |offset| / 0.125), and the disk a weight stamps.
+BAND_OFFSETS_M = (-0.15, -0.10, -0.05, 0.0, 0.05, 0.10)
+BAND_HALF_WIDTH_M = 0.125
+BAND_BIG_CELLS, BAND_SMALL_CELLS = 3.0, 1.0  # weight > 0.5: disk(3); 0.2 < weight <= 0.5: disk(1)
 
 
 def push_history(hist_xy, hist_valid, xy, valid):
@@ -47,16 +53,21 @@ def orientation_prediction(xy, heading, d_step, horizon: int):
     return xy[:, None] + (k[None, :, None] * d_step) * d[:, None]
 
 
-def fusion_weights(w_base, alpha, horizon: int):
-    """w_hist_k = w_base alpha^k and w_orient_k = 1 - w_hist_k, k = 1..horizon."""
+def fusion_weights(w_base, alpha, horizon: int, points=None):
+    """w_hist_k = w_base alpha^k and w_orient_k = 1 - w_hist_k, k = 1..horizon.
+
+    With ``points`` (the released code blends only the first 3): w_hist_k = 0 for k > points,
+    so those points follow the orientation prediction alone."""
     k = jnp.arange(1, horizon + 1, dtype=jnp.float32)
     wh = w_base * alpha ** k
+    if points is not None:
+        wh = jnp.where(k <= points, wh, 0.0)
     return wh, 1.0 - wh
 
 
-def fuse(p_hist, hist_ok, p_orient, w_base, alpha):
+def fuse(p_hist, hist_ok, p_orient, w_base, alpha, points=None):
     """Fused trajectory [N, K, 2]; humans without enough history use orientation alone."""
-    wh, wo = fusion_weights(w_base, alpha, p_hist.shape[1])
+    wh, wo = fusion_weights(w_base, alpha, p_hist.shape[1], points)
     fused = wh[None, :, None] * p_hist + wo[None, :, None] * p_orient
     return jnp.where(hist_ok[:, None, None], fused, p_orient)
 
@@ -85,3 +96,20 @@ def velocity_prediction(hist_xy, hist_valid, lag_decay, scale, damping, horizon:
     reach = jnp.cumsum(damping ** i)  # [K]: 1, 1 + d, 1 + d + d^2, ...
     pred = p_t[:, None] + scale * reach[None, :, None] * v[:, None]
     return pred, ok
+
+
+def band_samples(pred, heading, horizon_steps: int):
+    """The released program's footprint of predicted points: per point k = 1..K of pred
+    [N, K, 2] (m), lateral samples at ``BAND_OFFSETS_M`` across the heading [N] (rad).
+
+    Returns centres [N, K, S, 2] (m), radii [N, K, S] (cells: ``BAND_BIG_CELLS`` where the weight
+    exceeds 0.5, ``BAND_SMALL_CELLS`` where it is in (0.2, 0.5], -1 = none). ``horizon_steps`` is
+    the K of the weight's (1 - 0.5 k / K) term.
+    """
+    off = jnp.asarray(BAND_OFFSETS_M, jnp.float32)  # [S]
+    k = jnp.arange(1, pred.shape[1] + 1, dtype=jnp.float32)
+    w = (1.0 - 0.5 * k / horizon_steps)[:, None] * (1.0 - 0.3 * jnp.abs(off) / BAND_HALF_WIDTH_M)[None]  # [K, S]
+    normal = jnp.stack([-jnp.sin(heading), jnp.cos(heading)], -1)  # [N, 2], left of the heading
+    centres = pred[:, :, None] + off[None, None, :, None] * normal[:, None, None]
+    radii = jnp.where(w > 0.5, BAND_BIG_CELLS, jnp.where(w > 0.2, BAND_SMALL_CELLS, -1.0))
+    return centres, jnp.broadcast_to(radii[None], centres.shape[:3])

@@ -18,7 +18,7 @@ import numpy as np
 
 from sncore.coords import world_to_map
 
-__all__ = ["depth_to_points", "project_depth", "update_static_map"]
+__all__ = ["depth_to_points", "project_depth", "update_static_map", "merge_frame"]
 
 
 def depth_to_points(depth, pose, cfg):
@@ -70,9 +70,24 @@ def project_depth(depth, pose, start, cfg, origin=(0, 0), size=None):
     return obst, floor
 
 
-def update_static_map(static, depth, pose, start, cfg):
+def _maxpool3(x):
+    """3 x 3 binary dilation (the released code's max-pool) of bool[P, P], zero-padded."""
+    p = jnp.pad(x, 1)
+    P = x.shape[0]
+    out = x
+    for dr in range(3):
+        for dc in range(3):
+            out = out | p[dr:dr + P, dc:dc + P]
+    return out
+
+
+def update_static_map(static, depth, pose, start, cfg, released_clearing=False):
     """Merge one frame into the static map bool[M, M]: add obstacles (element-wise max), and
     clear cells seen as floor only, so humans seen in depth do not stay as obstacles.
+
+    ``released_clearing`` (traced bool): the released program's rule instead: clear the cells
+    this frame explored (any point) that no obstacle point of this frame lies within one cell
+    of (explored - maxpool3x3(obstacle) > 0.8); it keeps the old value next to a fresh hit.
 
     Only the patch around the robot that the camera can reach is touched (same result as
     the whole map, at a cost independent of the map's size)."""
@@ -83,4 +98,12 @@ def update_static_map(static, depth, pose, start, cfg):
     c0 = jnp.clip(agent[0] - P // 2, 0, hi)
     obst, floor = project_depth(depth, pose, start, cfg, (r0, c0), P)
     old = jax.lax.dynamic_slice(static, (r0, c0), (P, P))
-    return jax.lax.dynamic_update_slice(static, (old | obst) & ~(floor & ~obst), (r0, c0))
+    return jax.lax.dynamic_update_slice(static, merge_frame(old, obst, floor, released_clearing), (r0, c0))
+
+
+def merge_frame(old, obst, floor, released_clearing=False):
+    """One frame's obstacle and floor hits (bool[P, P]) merged into the map patch ``old``:
+    obstacles added; cleared: the cells seen as floor only (snmap), or with
+    ``released_clearing`` the cells hit at all whose 3 x 3 neighbourhood has no obstacle hit."""
+    clear = jnp.where(released_clearing, (floor | obst) & ~_maxpool3(obst), floor & ~obst)
+    return (old | obst) & ~clear

@@ -1,0 +1,245 @@
+"""The released program's stages (``socialnav_map/released`` and its departures, one by one)
+against hand-built cases and closed forms: the band's offsets and weights, the fusion of the
+first three points, one-step predictions, the around cost, the clearing rule, the marks'
+growth and re-centring the window every 10 steps."""
+
+import math
+
+import numpy as np
+import pytest
+
+import jax
+import jax.numpy as jnp
+
+from experiments.methods import method_hyper
+from sncore import coords, dynamic, planner, prediction, projection
+from sncore import policy as snm
+from sncore.config import Hyper, PolicyConfig
+
+CAM_W, CAM_H = 24, 18
+PCFG = PolicyConfig(cam_width=CAM_W, cam_height=CAM_H, map_cells=256, window_cells=64, max_humans=3)
+ACT = jax.jit(snm.act)
+
+
+def _obs(pose, goal=(9.0, 5.0), humans=None, heading=None):
+    xy = np.zeros((3, 2), np.float32)
+    hd = np.zeros(3, np.float32)
+    valid = np.zeros(3, bool)
+    if humans is not None:
+        xy[0], hd[0], valid[0] = humans, heading, True
+    return {"pose": jnp.asarray(pose, jnp.float32), "goal": jnp.asarray(goal, jnp.float32),
+            "depth": jnp.zeros((CAM_H, CAM_W)), "humans_xy": jnp.asarray(xy), "humans_heading": jnp.asarray(hd),
+            "humans_valid": jnp.asarray(valid), "blocked": jnp.bool_(False)}
+
+
+def test_band_offsets_weights_and_disks_follow_the_released_rule():
+    K = 10
+    pred = jnp.asarray(np.stack([np.arange(1, K + 1) * 0.1, np.zeros(K)], -1)[None], jnp.float32)  # [1, K, 2]
+    heading = jnp.array([0.0])  # facing +x: "left" is +y
+    centres, radii = (np.asarray(a) for a in prediction.band_samples(pred, heading, K))
+    offs = [-0.15, -0.10, -0.05, 0.0, 0.05, 0.10]
+    np.testing.assert_allclose(centres[0, :, :, 1], np.broadcast_to(offs, (K, 6)), atol=1e-6)
+    np.testing.assert_allclose(centres[0, :, :, 0], np.broadcast_to(np.asarray(pred)[0, :, :1], (K, 6)), atol=1e-6)
+    # hand-computed weights (1 - 0.5 k / 10)(1 - 0.3 |o| / 0.125)
+    assert radii[0, 0, 0] == 3.0  # k=1, o=-0.15: 0.95 * 0.64 = 0.608
+    assert radii[0, 3, 0] == 3.0  # k=4, o=-0.15: 0.80 * 0.64 = 0.512
+    assert radii[0, 4, 0] == 1.0  # k=5: 0.75 * 0.64 = 0.48
+    assert radii[0, 9, 3] == 1.0  # k=10, o=0: exactly 0.5, not > 0.5
+    assert radii[0, 8, 3] == 3.0  # k=9, o=0: 0.55
+    want = np.empty((K, 6))
+    for k in range(1, K + 1):
+        for j, o in enumerate(offs):
+            w = (1 - 0.5 * k / K) * (1 - 0.3 * abs(o) / 0.125)
+            want[k - 1, j] = 3.0 if w > 0.5 else (1.0 if w > 0.2 else -1.0)
+    np.testing.assert_array_equal(radii[0], want)
+    # a heading of +90 degrees turns the band onto the x axis, left = -x
+    centres2, _ = prediction.band_samples(pred, jnp.array([math.pi / 2]), K)
+    np.testing.assert_allclose(np.asarray(centres2)[0, 0, :, 0] - 0.1, -np.asarray(offs), atol=1e-6)
+
+
+def test_released_fusion_blends_only_the_first_three_points():
+    p_hist = jnp.ones((2, 10, 2))
+    p_orient = jnp.zeros((2, 10, 2))
+    fused = np.asarray(prediction.fuse(p_hist, jnp.array([True, False]), p_orient, 0.1, 0.3, 3.0))
+    k = np.arange(1, 11)
+    want = np.where(k <= 3, 0.1 * 0.3 ** k, 0.0)
+    np.testing.assert_allclose(fused[0, :, 0], want, rtol=1e-6)
+    assert not fused[1].any()  # no history: orientation alone
+    # without a point limit every point is blended (snmap's default, w_base 1, alpha 0.5)
+    full = np.asarray(prediction.fuse(p_hist, jnp.array([True, True]), p_orient, 1.0, 0.5))
+    np.testing.assert_allclose(full[0, :, 0], 0.5 ** k, rtol=1e-6)
+
+
+def _walk(hyper, steps=6, gone_at=None):
+    """A human walking +x at 0.1 m/step from (6, 6), facing +x; absent from step ``gone_at``."""
+    cfg = snm.make_config(PCFG, hyper)
+    st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))
+    for t in range(steps):
+        here = gone_at is None or t < gone_at
+        st, _, info = ACT(cfg, st, _obs([5.0, 5.0, 0.0], humans=[6.0 + 0.1 * t, 6.0] if here else None,
+                                        heading=0.0))
+    return st, cfg
+
+
+def _active_at(st, cfg, xy):
+    cell = np.round(np.asarray(coords.world_to_map(jnp.asarray(xy, jnp.float32), st.start, cfg.static))).astype(int)
+    return bool(np.asarray(dynamic.active(st.expire, st.t - 1))[cell[1], cell[0]])
+
+
+@pytest.mark.parametrize("pred_decay,alive_after", [(0.0, False), (5.0, True)])
+def test_predicted_disks_live_pred_decay_steps_and_the_trail_t_decay(pred_decay, alive_after):
+    h = Hyper(d_step=0.1, pred_decay=pred_decay, orientation_prediction=True, history_prediction=False)
+    last = 6.0 + 0.1 * 4  # the human's last position (step 4); it is gone at step 5
+    far = [last + 1.0, 6.0]  # its k = 10 orientation prediction from there
+    st, cfg = _walk(h, steps=5)
+    assert _active_at(st, cfg, far) and _active_at(st, cfg, [last, 6.0])  # the step it was stamped
+    st, cfg = _walk(h, steps=6, gone_at=5)
+    assert _active_at(st, cfg, far) == alive_after  # one step later
+    assert _active_at(st, cfg, [last, 6.0])  # the current position's disk lives t_decay = 5 steps
+
+
+def test_around_cost_against_a_hand_case_and_a_brute_force():
+    free = np.ones((15, 15), bool)
+    free[7, 7] = False
+    cost = np.asarray(planner.around_cost(jnp.asarray(free)))
+    dmax = math.hypot(4, 4)
+    assert cost[7, 8] == pytest.approx(dmax - 1.0)
+    assert cost[8, 8] == pytest.approx(dmax - math.sqrt(2))
+    assert cost[3, 3] == pytest.approx(0.0, abs=1e-6)  # the band's corner: d = dmax
+    assert cost[7, 11] == pytest.approx(dmax - 4.0)
+    assert cost[7, 12] == 0.0 and cost[7, 7] == 0.0  # outside the band; the blocked cell itself
+    rng = np.random.default_rng(3)
+    free = rng.random((40, 50)) > 0.08
+    got = np.asarray(planner.around_cost(jnp.asarray(free)))
+    blocked = np.argwhere(~free)
+    d = np.full(free.shape, np.inf)
+    for r in range(40):
+        for c in range(50):
+            if not free[r, c]:
+                continue
+            near = blocked[(np.abs(blocked[:, 0] - r) <= 4) & (np.abs(blocked[:, 1] - c) <= 4)]
+            if len(near):
+                d[r, c] = np.hypot(near[:, 0] - r, near[:, 1] - c).min()
+    band = np.isfinite(d)
+    want = np.where(band, d[band].max() - np.where(band, d, 0), 0.0)
+    np.testing.assert_allclose(got, want, atol=1e-5)
+
+
+def test_around_cost_moves_the_short_term_goal_off_a_wall():
+    """On a field that descends along a wall, the released cost picks a ring cell further from it."""
+    cfg_on = snm.make_config(PCFG, Hyper(around_cost=1.0))
+    cfg_off = snm.make_config(PCFG, Hyper(around_cost=0.0))
+    pose = [5.0, 5.0, 0.0]
+    obs = _obs(pose, goal=(8.0, 5.1))  # ahead along the wall
+    st = snm.init(cfg_on, obs)
+    half = PCFG.map_cells // 2
+    static = np.zeros((PCFG.map_cells,) * 2, bool)
+    static[half + 6, half - 30:half + 60] = True  # a wall 0.3 m to the left: inflated, 3 cells away
+    st = st.replace(static=jnp.asarray(static))
+    _, _, i_on = ACT(cfg_on, st, obs)
+    _, _, i_off = ACT(cfg_off, st, obs)
+    assert float(i_off["stg"][1]) == 32.0  # straight ahead, the agent's row
+    assert float(i_on["stg"][1]) <= 30.0  # two rows or more further from the wall (row + 6)
+
+
+def test_released_clearing_keeps_cells_next_to_a_fresh_hit():
+    old = np.zeros((8, 8), bool)
+    old[2, 2] = old[5, 6] = old[0, 7] = True  # three remembered obstacles
+    obst = np.zeros((8, 8), bool)
+    obst[2, 3] = True  # a fresh hit beside (2, 2)
+    floor = np.zeros((8, 8), bool)
+    floor[2, 2] = floor[5, 6] = floor[4, 4] = True  # seen as floor this frame
+    ours = np.asarray(projection.merge_frame(jnp.asarray(old), jnp.asarray(obst), jnp.asarray(floor), False))
+    rel = np.asarray(projection.merge_frame(jnp.asarray(old), jnp.asarray(obst), jnp.asarray(floor), True))
+    assert not ours[2, 2] and rel[2, 2]  # floor-only clears it; the released rule keeps it (hit next door)
+    assert not ours[5, 6] and not rel[5, 6]  # far from any hit: both clear it
+    assert ours[0, 7] and rel[0, 7]  # not seen: kept
+    assert ours[2, 3] and rel[2, 3]
+    assert ours.sum() == 2 and rel.sum() == 3
+
+
+@pytest.mark.parametrize("released,widths", [(True, [1, 3, 5, 5]), (False, [3, 5, 7, 9])])
+def test_collision_marks_grow_with_consecutive_blocked_steps(released, widths):
+    """Facing +x on a 5 cm grid both rules mark the columns 4 and 5 cells ahead (0.225 m rounds to 4)."""
+    agent = jnp.array([100.0, 120.0])
+    for stuck, w in zip([1, 2, 3, 4], widths):
+        m = np.asarray(snm._mark_collision(jnp.zeros((256, 256), bool), agent, 0.0, jnp.int32(stuck),
+                                           jnp.bool_(released), PCFG))
+        rr, cc = np.nonzero(m)
+        assert len(rr) == 2 * w, (stuck, len(rr))
+        assert set(cc - 100) == {4, 5}
+        assert rr.max() - rr.min() == w - 1 and (rr.min() + rr.max()) // 2 == 120
+
+
+def test_window_is_recentred_every_10_steps():
+    cfg = snm.make_config(dataclass_replace(PCFG, recentre_every=10))
+    cfg1 = snm.make_config(PCFG)
+    origins, origins1 = [], []
+    st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))
+    st1 = snm.init(cfg1, _obs([5.0, 5.0, 0.0]))
+    for t in range(12):  # the robot slides 0.1 m (2 cells) per step along +x
+        o = _obs([5.0 + 0.1 * t, 5.0, 0.0], goal=(9.5, 5.0))
+        st, _, info = ACT(cfg, st, o)
+        st1, _, info1 = ACT(cfg1, st1, o)
+        origins.append(tuple(np.asarray(info["window_origin"])))
+        origins1.append(tuple(np.asarray(info1["window_origin"])))
+    assert len(set(origins[:10])) == 1 and origins[10] != origins[9] and origins[11] == origins[10]
+    assert origins[10] == origins1[10]  # re-centred: as the every-step window
+    assert len(set(origins1)) == 12  # every step, the window follows the robot
+    # near the window's edge it re-centres before the 10th step
+    st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))
+    seen = []
+    for t in range(8):  # 0.6 m (12 cells) per step: 32 - 12 t reaches the ring's margin at t = 3
+        st, _, info = ACT(cfg, st, _obs([5.0 + 0.6 * t, 5.0, 0.0], goal=(12.0, 5.0)))
+        seen.append(tuple(np.asarray(info["window_origin"])))
+    assert seen[1] == seen[0] and seen[3] != seen[0]
+
+
+def dataclass_replace(c, **kw):
+    import dataclasses
+
+    return dataclasses.replace(c, **kw)
+
+
+def test_released_method_values_and_overrides():
+    h = snm.variant_hyper("socialnav_map/released")
+    assert (float(h.w_base), float(h.alpha), float(h.fusion_points), float(h.pred_decay)) == (0.1, 0.3, 3.0, 0.0)
+    assert bool(h.band_footprint) and bool(h.released_clearing) and bool(h.released_marks) and float(h.around_cost) == 1.0
+    assert snm.variant_static("socialnav_map/released") == {"window_cells": 480, "recentre_every": 10}
+    v = snm.variant_hyper("socialnav_map/released/no_history")
+    assert not bool(v.history_prediction) and float(v.w_base) == 0.1
+    # a user's --set (a Hyper that differs from the defaults) wins over the method's values
+    assert float(method_hyper("socialnav_map/released", Hyper(alpha=0.7)).alpha) == 0.7
+    assert float(method_hyper("socialnav_map/released", {"alpha": 0.5}).alpha) == 0.5  # exact settings
+    assert float(method_hyper("socialnav_map/released", Hyper()).alpha) == 0.3
+    # each departure alone changes one row
+    for name, (hv, sv) in snm.DEPARTURES.items():
+        d = snm.variant_hyper(f"socialnav_map/released_{name}")
+        diff = {k for k in Hyper.__dataclass_fields__ if getattr(d, k) != getattr(Hyper(), k)}
+        assert diff == set(hv), name
+
+
+def test_bad_values_of_the_new_options_are_refused_by_name():
+    with pytest.raises(ValueError, match=r"fusion_points must be in \[0.0, 10.0\]"):
+        snm.make_config(PCFG, Hyper(fusion_points=11.0))
+    with pytest.raises(ValueError, match="pred_decay must be in"):
+        snm.make_config(PCFG, Hyper(pred_decay=-1.0))
+    with pytest.raises(ValueError, match="around_cost must be in"):
+        snm.make_config(PCFG, Hyper(around_cost=float("nan")))
+    with pytest.raises(ValueError, match="recentre_every must be in"):
+        PolicyConfig(recentre_every=0)
+
+
+def test_the_policy_stamps_the_band_instead_of_the_disk():
+    """One step, a human at (6, 6) facing +x, orientation only (0.1 m per predicted step):
+    the band reaches 0.30 m to the right of the first points and 0.05 m around the last one;
+    the 0.25 m disk the other way round."""
+    base = dict(d_step=0.1, history_prediction=False)
+    got = {}
+    for band in (False, True):
+        cfg = snm.make_config(PCFG, Hyper(band_footprint=band, **base))
+        st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))
+        st, _, _ = ACT(cfg, st, _obs([5.0, 5.0, 0.0], humans=[6.0, 6.0], heading=0.0))
+        got[band] = [_active_at(st, cfg, p) for p in ([6.1, 5.70], [7.05, 5.80], [7.0, 6.0], [6.5, 6.1])]
+    assert got[True] == [True, False, True, True]
+    assert got[False] == [False, True, True, True]

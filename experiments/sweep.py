@@ -58,9 +58,24 @@ def _write_csv(path, rows):
 
 
 def _read_rows(out: pathlib.Path):
+    """The finished points in ``out/points``: {key: arrays}. A run killed while writing leaves a
+    ``.tmp.npz`` behind (never a point); a file that does not load (truncated, another layout)
+    is named on stderr and recomputed."""
+    import sys
+    import zipfile
+
     rows = {}
     for f in sorted((out / "points").glob("*.npz")):
-        d = np.load(f)
+        if f.name.endswith(".tmp.npz"):
+            continue
+        try:
+            with np.load(f) as z:
+                d = {k: z[k] for k in z.files}
+            if not {"r_human", "alpha", *METRICS} <= set(d):
+                raise ValueError("missing arrays")
+        except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
+            print(f"sweep: {f} does not load ({e.__class__.__name__}: {e}); it will be recomputed", file=sys.stderr)
+            continue
         rows[f.stem] = d
     return rows
 
@@ -128,12 +143,16 @@ def run(args) -> int:
     from experiments.evaluate import build_env, check_common, episode_keys, method_registry, write_atomic
     from experiments.hosts import agree, is_main
     from experiments.stats import paired
-    from sncore.config import PolicyConfig, parse_set
+    from experiments.ablation import FULL_METHODS
+    from sncore.config import PolicyConfig, parse_set, parse_set_values
 
     rs = parse_range(args.r_human, "--r-human", 0.0, 0.5)
     als = parse_range(args.alpha, "--alpha", 0.0, 1.0)
     check_common(args, [])
+    if args.method not in FULL_METHODS:
+        raise ValueError(f"--method must be one of {list(FULL_METHODS)}; got {args.method!r}")
     base = parse_set(args.set)
+    sets = parse_set_values(args.set)
     if any(k in ("r_human", "alpha") for k in (s.split("=", 1)[0].strip() for s in args.set)):
         raise ValueError("--set must not name r_human or alpha: they are the sweep's axes")
     base.validate(PolicyConfig())
@@ -141,11 +160,16 @@ def run(args) -> int:
     out = pathlib.Path(args.out)
     (out / "points").mkdir(parents=True, exist_ok=True)
     seeds = [args.seed + k for k in range(args.seeds)]
+    from experiments.methods import method_hyper
+
     config = {"preset": args.preset, "scenario": args.scenario, "map": args.map, "episodes": args.episodes,
               "seeds": seeds, "humans": args.humans, "humans_react": bool(args.humans_react),
               "humans_in_view": bool(args.humans_in_view),
               "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
-                                  for k, v in dataclasses.asdict(base).items() if k not in ("r_human", "alpha")}}
+                                  for k, v in dataclasses.asdict(method_hyper(args.method, sets)).items()
+                                  if k not in ("r_human", "alpha")}}
+    if args.method != "socialnav_map":  # (absent for the default, as in sweeps written before the flag)
+        config["method"] = args.method
     cfg_path = out / "sweep.json"
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())
@@ -163,7 +187,7 @@ def run(args) -> int:
     agree(zlib.crc32(" ".join(_key(*p) for p in todo).encode()), "finished points (points/*.npz)")
     keys = [episode_keys(s, args.episodes) for s in seeds]
     seed_of = np.repeat(seeds, args.episodes)
-    factory = method_registry()["socialnav_map"]
+    factory = method_registry()[args.method]
     grid = set(itertools.product(rs, als))
 
     def grid_rows():  # the finished points of the grid (the paper's point may lie off it)
@@ -174,7 +198,7 @@ def run(args) -> int:
         print(f"sweep: {len(points) - len(todo)} of {len(points)} points already in {out}, {len(todo)} to run")
     with Progress(len(todo) * len(seeds) * args.episodes, "sweep") as bar:
         for i, (r, a) in enumerate(todo):
-            pol = factory(env, base.replace(r_human=r, alpha=a))
+            pol = factory(env, {**sets, "r_human": r, "alpha": a})  # exact: over the method's own values
             per = []
             for j, k in enumerate(keys):
                 first = (i * len(seeds) + j) * args.episodes
@@ -212,6 +236,7 @@ def add_parser(sub):
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--r-human", default="0.10:0.50:0.05", help="start:stop:step or comma list (m)")
     p.add_argument("--alpha", default="0.0:1.0:0.1", help="start:stop:step or comma list")
+    p.add_argument("--method", default="socialnav_map", help="socialnav_map or socialnav_map/released (its fusion, window, ...)")
     p.add_argument("--out", default="runs/sweep", help="output folder (rerun with the same arguments to resume)")
     add_common(p)
     p.set_defaults(func=run, episodes=128)

@@ -121,6 +121,18 @@ def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, caps
     assert kept.stat().st_mtime_ns == stamp and lost.exists()  # only the missing point ran again
     rows2 = (out / "sweep.csv").read_text().strip().splitlines()
     assert [line.split(",")[14] for line in rows2[1:]] == final_before  # same episodes, same numbers
+    # killed between writing a point and renaming it: the .tmp.npz is never read as a point (it
+    # would add a row); a point file that does not load (truncated) is named and recomputed
+    data = lost.read_bytes()
+    lost.unlink()
+    (out / "points" / "r0.2500_a1.0000.tmp.npz").write_bytes(data)
+    kept.write_bytes(kept.read_bytes()[:100])
+    capsys.readouterr()
+    assert main(argv) == 0
+    cap = capsys.readouterr()
+    assert "0 of 2 points already" in cap.out and f"{kept} does not load" in cap.err
+    rows3 = (out / "sweep.csv").read_text().strip().splitlines()
+    assert rows3 == rows2
     best = json.loads((out / "best.json").read_text())
     assert best["paper_point"] == [0.25, 0.5] and (out / "final_heatmap.png").exists()
     assert main(argv[:-4] + ["--seed", "3", "--out", str(out)]) == 2

@@ -48,14 +48,21 @@ class RobotConfig:
     radius_m: float = 0.25
     forward_m: float = 0.208
     turn_deg: float = 14.3
+    # The human-collision footprint: 0 = the disk of radius_m; L > 2 radius_m = a capsule L long
+    # along the heading, radius_m wide each side (the released benchmark's robot is an articulated
+    # body about 1.1 m long; its collision is a physics contact)
+    body_length_m: float = 0.0
 
     def __post_init__(self):
         _check("robot.radius_m", self.radius_m, 0.05, 1.0)
+        if self.body_length_m != 0.0:
+            _check("robot.body_length_m", self.body_length_m, 2 * self.radius_m, 3.0)
         _check("robot.forward_m", self.forward_m, 0.01, 1.0)
         _check("robot.turn_deg", self.turn_deg, 1.0, 90.0)
 
 
 ROUTES = ("stand", "loop")
+AVOIDANCE = ("block", "repel")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +89,11 @@ class HumanConfig:
     area_per_human_m2: float = 35.0  # calibrated per preset: A* collides in 40-60% of episodes
     on_path_prob: float = 0.3  # chance a waypoint is drawn near the robot's shortest path
     react_to_robot: bool = False  # if True a human waits while the robot is close ahead
+    # How humans keep apart. "block": no move into 2 r + 5 cm of anyone, nor toward someone within
+    # 0.8 m ahead (bodies never overlap). "repel" (the released benchmark): each walks its path
+    # direction plus a push of 8 v exp(-d^2 / 8) away from every human within 2 m in front of it
+    # (cos > 0.5), at its own speed; nothing stops two bodies overlapping.
+    avoidance: str = "block"
     route_res_m: float = 0.10  # grid of the humans' route fields
 
     def __post_init__(self):
@@ -96,6 +108,8 @@ class HumanConfig:
         _check("humans.waypoints", self.waypoints, 2, 8)
         if self.route not in ROUTES:
             raise ValueError(f"humans.route must be one of {list(ROUTES)}; got {self.route!r}")
+        if self.avoidance not in AVOIDANCE:
+            raise ValueError(f"humans.avoidance must be one of {list(AVOIDANCE)}; got {self.avoidance!r}")
         _check("humans.stand_min_steps", self.stand_min_steps, 0, 200)
         _check("humans.stand_max_steps", self.stand_max_steps, self.stand_min_steps, 200)
         _check("humans.turn_deg", self.turn_deg, 0.0, 180.0)
@@ -150,8 +164,16 @@ class EnvConfig:
     success_m: float = 0.2
     psc_m: float = 1.0
     humans_in_view_only: bool = False  # observation lists only humans in FOV, in range, unoccluded
+    # the released benchmark measures success and PSC with geodesic distances (walls count);
+    # False: straight-line distances
+    geodesic_metrics: bool = False
+    # the benchmark's A*: forward within this heading error (degrees; 0 = one turn step of the
+    # robot), and forced forward after three alternating turns (released: 15 and True)
+    astar_tolerance_deg: float = 0.0
+    astar_forced_forward: bool = False
 
     def __post_init__(self):
+        _check("astar_tolerance_deg", self.astar_tolerance_deg, 0.0, 90.0)
         _check("max_steps", self.max_steps, 1, 100000)
         _check("success_m", self.success_m, 0.01, 5.0)
         _check("psc_m", self.psc_m, 0.0, 10.0)
@@ -203,3 +225,40 @@ def preset(name: str = DEFAULT_PRESET, scenario: str = "apartments", **env_overr
               humans=HumanConfig(**p["humans"]))
     kw.update(env_overrides)
     return EnvConfig(**kw)
+
+
+def apply_overrides(cfg: EnvConfig, items) -> EnvConfig:
+    """``FIELD=VALUE`` strings (``humans.avoidance=repel``, ``robot.body_length_m=1.1``,
+    ``geodesic_metrics=true``, ...) applied to an EnvConfig; each value is parsed as its field's
+    type and validated by the config. Errors name the field."""
+    for it in items or []:
+        name, sep, text = it.partition("=")
+        name = name.strip()
+        if not sep:
+            raise ValueError(f"env override expects FIELD=VALUE; got {it!r}")
+        parts = name.split(".")
+        if len(parts) > 2:
+            raise ValueError(f"env field {name!r}: at most one dot (e.g. humans.avoidance)")
+        sub = getattr(cfg, parts[0], None) if len(parts) == 2 else cfg
+        fields = {f.name: f for f in dataclasses.fields(sub)} if dataclasses.is_dataclass(sub) else {}
+        leaf = parts[-1]
+        if leaf not in fields or dataclasses.is_dataclass(getattr(sub, leaf)) or (len(parts) == 1 and leaf == "scene"):
+            allowed = sorted([f.name for f in dataclasses.fields(EnvConfig) if not dataclasses.is_dataclass(getattr(cfg, f.name))]
+                             + [f"{g}.{f.name}" for g in ("robot", "humans", "camera")
+                                for f in dataclasses.fields(getattr(cfg, g))])
+            raise ValueError(f"unknown env field {name!r}; allowed: {allowed}")
+        kind = type(getattr(sub, leaf))
+        try:
+            if kind is bool:
+                if text.lower() not in ("true", "false", "1", "0"):
+                    raise ValueError
+                value = text.lower() in ("true", "1")
+            else:
+                value = kind(text)
+        except ValueError:
+            raise ValueError(f"env field {name} must be a {kind.__name__}; got {text!r}") from None
+        if len(parts) == 2:
+            cfg = dataclasses.replace(cfg, **{parts[0]: dataclasses.replace(sub, **{leaf: value})})
+        else:
+            cfg = dataclasses.replace(cfg, **{leaf: value})
+    return cfg

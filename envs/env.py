@@ -2,7 +2,8 @@
 
 All state lives in ``State.pipeline_state`` (a ``SimState``), so brax's wrappers work.
 Actions: 0 stop, 1 forward, 2 turn left, 3 turn right. An episode ends on stop, on a human
-collision (centres closer than robot + human radius) or after ``max_steps`` steps.
+collision (a human's centre closer than robot + human radius to the robot's centre, or with
+``robot.body_length_m`` to its capsule's axis) or after ``max_steps`` steps.
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from envs.floorplan import generate
 from envs.geometry import disk_clear, wrap_angle as _wrap
 from envs.humans import HumanState, init_humans, replay_humans, step_humans
 from envs.raycast import render_depth
+from sncore.eikonal import UNREACHABLE, distance_field
 
 __all__ = ["SimState", "SocialNavEnv", "STOP", "FORWARD", "LEFT", "RIGHT"]
 
@@ -169,6 +171,49 @@ class SocialNavEnv(Env):
         d = jnp.linalg.norm(hs.xy - xy[None, :], axis=-1)
         return jnp.min(jnp.where(ep.human_valid & hs.present, d, jnp.inf))
 
+    def body_gap(self, pose, hs, ep):
+        """Closest centre-to-footprint distance (m) from the robot at ``pose`` to any human: the
+        disk's centre, or with ``robot.body_length_m`` the nearest point of the capsule's axis."""
+        rc = self.cfg.robot
+        rel = hs.xy - pose[None, :2]
+        if rc.body_length_m > 0:
+            half = 0.5 * rc.body_length_m - rc.radius_m  # the axis' half length
+            u = jnp.array([jnp.cos(pose[2]), jnp.sin(pose[2])])
+            t = jnp.clip(rel @ u, -half, half)
+            rel = rel - t[:, None] * u[None]
+        d = jnp.linalg.norm(rel, axis=-1)
+        return jnp.min(jnp.where(ep.human_valid & hs.present, d, jnp.inf))
+
+    def near_distances(self, ep, xy, targets, reach_m: float):
+        """Distances (m) from xy [2] to targets [M, 2] as the benchmark measures them: straight-line
+        (``geodesic_metrics`` off), or geodesic around walls: the straight line where it crosses
+        no occupied cell (32 samples), else a distance field seeded at the robot on a patch of
+        +-``reach_m`` around it (inf beyond the patch, or where no way leads within it)."""
+        d = jnp.linalg.norm(targets - xy[None], axis=-1)
+        if not self.cfg.geodesic_metrics:
+            return d
+        H, W = ep.heights.shape
+        occ = ep.heights > 0
+        frac = jnp.linspace(0.0, 1.0, 32)[None, :, None]
+        pts = xy[None, None] + frac * (targets - xy[None])[:, None]
+        r = jnp.clip(jnp.round(pts[..., 1] / self.res).astype(jnp.int32), 0, H - 1)
+        c = jnp.clip(jnp.round(pts[..., 0] / self.res).astype(jnp.int32), 0, W - 1)
+        sight = ~jnp.any(occ[r, c], axis=-1)
+        half = int(math_ceil(reach_m / self.res)) + 2
+        P = 2 * half + 1
+        pr = jnp.round(xy[1] / self.res).astype(jnp.int32)
+        pc = jnp.round(xy[0] / self.res).astype(jnp.int32)
+        padded = jnp.pad(occ, half, constant_values=True)
+        free = ~jax.lax.dynamic_slice(padded, (pr, pc), (P, P))  # patch centred on the robot's cell
+        src = jnp.zeros((P, P), bool).at[half, half].set(True)
+        field = distance_field(free | src, src)
+        tr = jnp.round(targets[:, 1] / self.res).astype(jnp.int32) - pr + half
+        tc = jnp.round(targets[:, 0] / self.res).astype(jnp.int32) - pc + half
+        inside = (tr >= 0) & (tr < P) & (tc >= 0) & (tc < P)
+        g = field[jnp.clip(tr, 0, P - 1), jnp.clip(tc, 0, P - 1)]  # cells
+        g = jnp.where(inside & (g < 0.5 * UNREACHABLE), jnp.maximum(g * self.res, d), jnp.inf)
+        return jnp.where(sight, d, g)
+
     def sim_step(self, sim: SimState, action) -> SimState:
         cfg, rc = self.cfg, self.cfg.robot
         k_h, k_next = jax.random.split(sim.key)
@@ -195,19 +240,23 @@ class SocialNavEnv(Env):
         else:
             hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.f)
         dmin = self._human_dist(xy, hs, sim.ep)
-        collided = dmin < rc.radius_m + cfg.humans.radius_m
+        collided = self.body_gap(pose, hs, sim.ep) < rc.radius_m + cfg.humans.radius_m
+        d_psc = dmin
+        if cfg.geodesic_metrics:  # humans behind a wall are as far as the way around it
+            d_h = self.near_distances(sim.ep, xy, hs.xy, cfg.psc_m + 0.5)
+            d_psc = jnp.min(jnp.where(sim.ep.human_valid & hs.present, d_h, jnp.inf))
         stopped = action == STOP
         t = sim.t + 1
         done = stopped | collided | (t >= cfg.max_steps)
         return SimState(ep=sim.ep, humans=hs, pose=pose, t=t, done=done, stopped=stopped,
                         collided=collided, blocked=blocked,
                         path_m=sim.path_m + moved,
-                        psc_steps=sim.psc_steps + (dmin >= cfg.psc_m).astype(jnp.int32),
+                        psc_steps=sim.psc_steps + (d_psc >= cfg.psc_m).astype(jnp.int32),
                         min_human_m=jnp.minimum(sim.min_human_m, dmin),
                         bumps=sim.bumps + blocked.astype(jnp.int32), key=k_next)
 
     def success(self, sim: SimState):
-        dist = jnp.linalg.norm(sim.pose[:2] - sim.ep.goal)
+        dist = self.near_distances(sim.ep, sim.pose[:2], sim.ep.goal[None], self.cfg.success_m + 0.5)[0]
         return sim.stopped & ~sim.collided & (dist <= self.cfg.success_m)
 
     def visible(self, sim: SimState):

@@ -124,7 +124,10 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
         xy = xy.at[i].set(jnp.where(walk[i] & ~b, prop[i], xy[i]))
         return xy, blocked.at[i].set(b)
 
-    xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
+    if hc.avoidance == "repel":
+        xy, blocked = _repel(hs, ep, prop, walk, valid, hc, res)
+    else:
+        xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
     if hc.turn_deg > 0:
         heading = jnp.where(moving, _wrap(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
     else:
@@ -147,6 +150,38 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
     stand = jnp.where(arrived & moving, stand_new, jnp.maximum(hs.stand - 1, 0))
     return HumanState(xy=xy, heading=heading, target=target, stand=stand,
                       waited=jnp.where(reroute, 0, waited), finished=finished, present=hs.present)
+
+
+REPEL_RANGE_M = 2.0  # the released benchmark's human-human avoidance: neighbours within 2 m
+REPEL_COS = 0.5  # in front: cos(angle between the heading and the neighbour) > 0.5
+REPEL_GAIN = 8.0  # push 8 v exp(-d^2 / REPEL_SCALE_M2) away from each
+REPEL_SCALE_M2 = 8.0
+
+
+def _repel(hs, ep, prop, walk, valid, hc, res):
+    """The released benchmark's avoidance: a walking human steps, at its own speed v, along its
+    path direction v u plus the sum over the humans within 2 m in front of it of a push
+    8 v exp(-d^2 / 8) away from them (positions of the step's start); a step that would put the
+    body in a wall takes the path's step instead. Bodies may overlap: nothing else keeps them
+    apart. Returns (xy [N, 2], blocked bool[N]: never, no stand-offs)."""
+    N = hs.xy.shape[0]
+    motion = prop - hs.xy
+    v = jnp.linalg.norm(motion, axis=-1)
+    u = motion / jnp.maximum(v, 1e-9)[:, None]
+    rel = hs.xy[None, :, :] - hs.xy[:, None, :]  # [i, j]: x_j - x_i
+    d = jnp.linalg.norm(rel, axis=-1)
+    unit = rel / jnp.maximum(d, 1e-9)[..., None]
+    facing = jnp.stack([jnp.cos(hs.heading), jnp.sin(hs.heading)], -1)
+    ahead = jnp.einsum("ijd,id->ij", unit, facing) > REPEL_COS
+    near = valid[None, :] & ~jnp.eye(N, dtype=bool) & (d < REPEL_RANGE_M) & ahead & (d > 1e-9)
+    w = jnp.where(near, REPEL_GAIN * v[:, None] * jnp.exp(-d * d / REPEL_SCALE_M2), 0.0)
+    want = v[:, None] * u - jnp.einsum("ij,ijd->id", w, unit)
+    n = jnp.linalg.norm(want, axis=-1)
+    step = jnp.where((n > 1e-9)[:, None], want / jnp.maximum(n, 1e-9)[:, None] * v[:, None], 0.0)
+    cand = hs.xy + step
+    ok = disk_clear(ep.clear_m, res, cand, hc.radius_m)
+    new = jnp.where(ok[:, None], cand, prop)
+    return jnp.where(walk[:, None], new, hs.xy), jnp.zeros(N, bool)
 
 
 def replay_humans(ep, t, prev: HumanState | None = None) -> HumanState:

@@ -19,7 +19,7 @@ EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
 
 
 def build_env(args):
-    from envs.config import preset, scenario_config
+    from envs.config import apply_overrides, preset, scenario_config
     from envs.env import SocialNavEnv
     from envs.floorplan import load_map_file
 
@@ -40,6 +40,10 @@ def build_env(args):
     if getattr(args, "humans_react", False):
         hum = dataclasses.replace(hum, react_to_robot=True)
     cfg = dataclasses.replace(cfg, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
+    try:
+        cfg = apply_overrides(cfg, getattr(args, "env", None))
+    except ValueError as e:
+        raise ValueError(f"--env: {e}") from None
     env = SocialNavEnv(cfg, heights=heights)
     if heights is not None:
         _policy_static(env)  # the policy's map must hold the scene: a clear error otherwise
@@ -290,6 +294,10 @@ def add_common(p):
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
     p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
+    p.add_argument("--env", action="append", default=[], metavar="FIELD=VALUE",
+                   help="simulator setting over the preset's, e.g. --env humans.avoidance=repel "
+                        "--env robot.body_length_m=1.1 --env geodesic_metrics=true --env astar_tolerance_deg=15 "
+                        "(docs: the benchmark's departures)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")
 

@@ -170,6 +170,8 @@ def run(args) -> int:
                                   if k not in ("r_human", "alpha")}}
     if args.method != "socialnav_map":  # (absent for the default, as in sweeps written before the flag)
         config["method"] = args.method
+    if args.env:
+        config["env"] = list(args.env)
     cfg_path = out / "sweep.json"
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())

@@ -55,33 +55,44 @@ def path_target(field, pose, goal, res: float, lookahead_m: float = 0.4):
 
 
 def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_deg: float = 15.0,
-          lookahead_m: float = 0.4, extra_m: float = 0.1):
+          lookahead_m: float = 0.4, extra_m: float = 0.1, forced_forward: bool = False):
     """Human-blind shortest path on the true map (``path_field``, planned once per episode).
 
     Forward when the heading error to a point ``lookahead_m`` down the path is under
     ``turn_deg``, else turn toward it; stop within ``success_m`` of the goal or when the
-    goal cannot be reached.
+    goal cannot be reached. ``forced_forward`` (the released benchmark's A*): after three turns
+    in a row that alternate (left, right, left or the reverse) the next step is forward.
     """
     tol = math.radians(turn_deg)
 
     def init(params, obs, sim):
-        return path_field(sim, res, robot_radius, extra_m)
+        return {"field": path_field(sim, res, robot_radius, extra_m), "last": jnp.int32(STOP),
+                "alt": jnp.int32(0)}
 
-    def act(params, field, obs, sim):
+    def act(params, st, obs, sim):
         pose, goal = obs["pose"], obs["goal"]
+        field = st["field"]
         stg, _ = path_target(field, pose, goal, res, lookahead_m)
         dist = jnp.linalg.norm(goal - pose[:2])
         err = _wrap(jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0]) - pose[2])
         turn = jnp.where(err > 0, LEFT, RIGHT)
         # after a blocked step, turn (toward the path) instead of pushing into the wall again
         a = jnp.where((jnp.abs(err) < tol) & ~obs["blocked"], FORWARD, turn)
+        alt = st["alt"]
+        if forced_forward:
+            a = jnp.where(alt >= 3, FORWARD, a)
         r, c = _cell(pose, res, field.shape)
         no_path = sim.ep.goal_field[r, c] > 5e5
-        a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a)
-        return field, a.astype(jnp.int32)
+        a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a).astype(jnp.int32)
+        is_turn = (a == LEFT) | (a == RIGHT)
+        last_turn = (st["last"] == LEFT) | (st["last"] == RIGHT)
+        alt = jnp.where(is_turn, jnp.where(last_turn & (a != st["last"]), alt + 1, 1), 0)
+        return {"field": field, "last": a, "alt": alt}, a
 
     return Policy(init, act, reads_depth=False)
 
 
 def make(env) -> Policy:
-    return astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
+    c = env.cfg
+    return astar(env.res, c.robot.radius_m, c.success_m, c.astar_tolerance_deg or c.robot.turn_deg,
+                 forced_forward=c.astar_forced_forward)

@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     from experiments import (
         ablation,
         bench,
+        departures,
         evaluate,
         hosts,
         predict_eval,
@@ -42,6 +43,7 @@ def build_parser() -> argparse.ArgumentParser:
     bench.add_parser(sub)
     evaluate.add_parser(sub)
     ablation.add_parser(sub)
+    departures.add_parser(sub)
     sweep.add_parser(sub)
     render.add_parser(sub)
     predict_eval.add_parser(sub)

@@ -243,3 +243,35 @@ def test_the_policy_stamps_the_band_instead_of_the_disk():
         got[band] = [_active_at(st, cfg, p) for p in ([6.1, 5.70], [7.05, 5.80], [7.0, 6.0], [6.5, 6.1])]
     assert got[True] == [True, False, True, True]
     assert got[False] == [False, True, True, True]
+
+
+def test_departures_tables_recompute_from_the_runs(tmp_path):
+    """The departures tables quote the paired numbers of the runs they read (methods: results.json;
+    benchmark: the two runs' episodes.csv, paired by episode)."""
+    from experiments import departures, stats
+
+    rng = np.random.default_rng(1)
+    seed_of = np.zeros(50, int)
+    a, b = rng.random(50), rng.random(50)
+    d = stats.paired(a, b, seed_of)
+    doc = {"episodes": 50, "seeds": [0], "methods": {
+        "socialnav_map": {k: {"mean": 0.5} for k in ("SR", "H_Coll", "Final")},
+        "socialnav_map/released_fusion": {"paired_vs": {"socialnav_map": {k: d for k in ("SR", "H_Coll", "Final")}}}}}
+    table = departures.method_table(doc)
+    line = [ln for ln in table.splitlines() if ln.startswith("| fusion |")][0]
+    want = f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}]"
+    assert line.count(want) == 3 and "window" not in table
+    for row, vals in [("default", b), ("body", a)]:
+        f = tmp_path / "benchmark" / row
+        f.mkdir(parents=True)
+        lines = ["method,seed,episode,SR,H_Coll,Final"]
+        for m in departures.BENCH_METHODS:
+            lines += [f"{m},0,{i},0,{v:.6g},{v:.6g}" for i, v in enumerate(vals)]
+        (f / "episodes.csv").write_text("\n".join(lines) + "\n")
+    bt = departures.bench_table(tmp_path)
+    rows = [ln for ln in bt.splitlines() if ln.startswith("| body |")]
+    assert len(rows) == 2
+    a6, b6 = (np.array([float(f"{v:.6g}") for v in x]) for x in (a, b))
+    d6 = stats.paired(a6, b6, seed_of)
+    assert f"{100 * d6['mean']:+.2f} [{100 * d6['ci95'][0]:+.2f}, {100 * d6['ci95'][1]:+.2f}]" in rows[0]
+    assert f"{100 * b6.mean():.2f} -> {100 * a6.mean():.2f}" in rows[0]

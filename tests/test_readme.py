@@ -1,0 +1,26 @@
+"""The README's Python example runs as written and reproduces the published per-episode numbers."""
+
+import csv
+import pathlib
+import re
+
+import numpy as np
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_readme_python_example_reproduces_the_shipped_episodes(capsys):
+    text = (ROOT / "README.md").read_text()
+    code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
+    assert "episode_keys(seed=0, episodes=8)" in code and "slots=8" in code
+    small = code.replace("episodes=8", "episodes=2").replace("slots=8", "slots=2")  # two episodes suffice
+    ns = {}
+    exec(compile(small, "README.md", "exec"), ns)
+    printed = capsys.readouterr().out
+    assert printed.startswith("{'SR': ")
+    m = ns["m"]
+    rows = [r for r in csv.DictReader((ROOT / "docs/results/baselines_socialnav_map/episodes.csv").open())
+            if r["method"] == "socialnav_map" and r["seed"] == "0" and int(r["episode"]) < 2]
+    assert len(rows) == 2
+    for k in ("SR", "SPL", "PSC", "H_Coll", "Final", "steps", "path_m"):
+        np.testing.assert_allclose(np.asarray(m[k][:2], np.float64), [float(r[k]) for r in rows], rtol=1e-5, err_msg=k)

@@ -121,8 +121,8 @@ class Hyper:
     pred_width: float = 0.25  # m, disk radius around predicted points
     # Departures from the released code (docs/design.md, "Departures"): each switch or value below
     # selects the released program's choice; the defaults are snmap's.
-    fusion_points: float = 10.0  # predicted points blended (k <= fusion_points); later ones orientation only (released: 3)
-    pred_decay: float = 5.0  # steps a predicted disk lives (released: 0, rebuilt every step); current positions use t_decay
+    fusion_points: float = 100.0  # predicted points blended (k <= fusion_points; all by default); later ones orientation only (released: 3)
+    pred_decay: float = -1.0  # steps a predicted disk lives; -1: t_decay, as the current positions' (released: 0, rebuilt every step)
     band_footprint: bool = False  # released footprint: lateral samples -0.15..+0.10 m, weighted, disk(3) / disk(1) cells
     around_cost: float = 0.0  # weight of the released "around" cost added to the field near obstacles (released: 1)
     released_clearing: bool = False  # clear cells explored and not within a 3x3 of an obstacle hit (released)
@@ -150,8 +150,9 @@ class Hyper:
         _check("w_base", float(self.w_base), 0.0, 1.0)
         _check("t_decay", float(self.t_decay), 0.0, 1000.0)
         _check("d_step", float(self.d_step), 0.0, 1.0)
-        _check("fusion_points", float(self.fusion_points), 0.0, float(cfg.horizon))
-        _check("pred_decay", float(self.pred_decay), 0.0, 1000.0)
+        _check("fusion_points", float(self.fusion_points), 0.0, 100.0)  # beyond the horizon: every point
+        if float(self.pred_decay) != -1.0:
+            _check("pred_decay", float(self.pred_decay), 0.0, 1000.0)
         _check("around_cost", float(self.around_cost), 0.0, 100.0)
         _check("dilation", float(self.dilation), 0.0, cfg.max_dilation_cells)
         _check("goal_dilation", float(self.goal_dilation), 0.0, cfg.max_dilation_cells)

@@ -41,7 +41,7 @@ class PolicyState:
     stuck: jax.Array  # int32 consecutive blocked steps
     lost: jax.Array  # int32 consecutive steps without a path
     last: jax.Array  # int32 previous action
-    win_origin: jax.Array  # int32[2] (row, col) of the planning window, re-centred every ``recentre_every`` steps
+    win_origin: jax.Array = None  # int32[2] (row, col) of the planning window (read when ``recentre_every`` > 1)
 
 
 # The released program's values for every departure (docs/design.md, "Departures"); the
@@ -111,12 +111,13 @@ def init(config: SNMConfig, obs) -> PolicyState:
 
 
 def _predicted_disks(config, st, obs):
-    """Every disk to stamp this step: centres (world m) [P, 2], radii (cells) [P], mask [P],
-    life (steps) [P]; and the predictions (history, orientation, fused) for drawing.
+    """Every disk to stamp this step: centres (world m) [P, 2], radii (cells) [P], mask [P], the
+    predictions (history, orientation, fused) for drawing, and each disk's life (steps) [P].
+    The first N (1 + 2K) disks are, per human, its position and its two predicted trajectories.
 
     A human's current position gets an ``r_human`` disk that lives ``t_decay`` steps; each
     stamped predicted point a ``pred_width`` disk, or with ``band_footprint`` the released band
-    of small disks across the heading, living ``pred_decay`` steps.
+    of small disks across the heading, living ``pred_decay`` steps (``t_decay`` when it is -1).
     """
     h, c = config.hyper, config.static
     res = c.resolution_m
@@ -145,44 +146,46 @@ def _predicted_disks(config, st, obs):
     second_on = jnp.where(vp, False, second_on)
     N = xy.shape[0]
     on = valid[:, None] & h.dynamic_obstacles  # [N, 1]
-    pred = jnp.concatenate([first, p_orient], axis=1)  # [N, 2K, 2]
-    pred_on = jnp.concatenate([jnp.broadcast_to(first_on[:, None], (N, K)),
-                               jnp.broadcast_to(second_on[:, None], (N, K))], axis=1) & on
     band = h.band_footprint
-    # disk per predicted point (off under the band footprint)
-    centres = [xy, pred.reshape(-1, 2)]
-    radii = [jnp.full((N,), h.r_human / res), jnp.full((N * 2 * K,), h.pred_width / res)]
-    mask = [on[:, 0], (pred_on & ~band).reshape(-1)]
-    life = [jnp.full((N,), h.t_decay), jnp.full((N * 2 * K,), h.pred_decay)]
-    # the released band (off without it)
-    b_xy, b_r = prediction.band_samples(pred, heading, K)  # [N, 2K, S, 2], [N, 2K, S]
-    S = b_r.shape[-1]
-    centres.append(b_xy.reshape(-1, 2))
-    radii.append(b_r.reshape(-1))
-    mask.append((jnp.broadcast_to(pred_on[..., None], b_r.shape) & band & (b_r > 0)).reshape(-1))
-    life.append(jnp.full((N * 2 * K * S,), h.pred_decay))
-    return (jnp.concatenate(centres), jnp.concatenate(radii), jnp.concatenate(mask), jnp.concatenate(life),
-            (p_hist, p_orient, fused))
+    pred_life = jnp.where(h.pred_decay < 0, h.t_decay, h.pred_decay)
+    # per human: its position, then the first and the second predicted trajectory (K points each)
+    centres = jnp.concatenate([xy[:, None], first, p_orient], axis=1)  # [N, 1 + 2K, 2]
+    pred_on = jnp.concatenate([jnp.broadcast_to(first_on[:, None], (N, K)),
+                               jnp.broadcast_to(second_on[:, None], (N, K))], axis=1) & on  # [N, 2K]
+    mask = jnp.concatenate([on, pred_on & ~band], axis=1)  # predicted disks off under the band footprint
+    radii = jnp.concatenate([jnp.full((N, 1), h.r_human / res), jnp.full((N, 2 * K), h.pred_width / res)], axis=1)
+    life = jnp.concatenate([jnp.full((N, 1), h.t_decay), jnp.full((N, 2 * K), pred_life)], axis=1)
+    # the released band around each predicted point (off without it)
+    b_xy, b_r = prediction.band_samples(centres[:, 1:], heading, K)  # [N, 2K, S, 2], [N, 2K, S] cells
+    b_on = jnp.broadcast_to(pred_on[..., None], b_r.shape) & band & (b_r > 0)
+    return (jnp.concatenate([centres.reshape(-1, 2), b_xy.reshape(-1, 2)]),
+            jnp.concatenate([radii.reshape(-1), b_r.reshape(-1)]),
+            jnp.concatenate([mask.reshape(-1), b_on.reshape(-1)]),
+            (p_hist, p_orient, fused),
+            jnp.concatenate([life.reshape(-1), jnp.full((b_r.size,), pred_life)]))
 
 
-def _mark_collision(marks, agent_cell, heading_map, stuck, released, cfg):
-    """Mark cells ahead of the robot after a blocked forward step (``stuck`` >= 1 consecutive).
-
-    snmap: 0.20 / 0.225 / 0.25 m ahead, 2 min(stuck, 4) + 1 cells wide (3-9). ``released``
-    (traced bool): the released program's 0.20 / 0.25 m, 2 min(stuck - 1, 2) + 1 wide (1, 3, 5)."""
+def _mark_collision(marks, agent_cell, heading_map, width, cfg, released=False):
+    """Mark cells ahead of the robot, 2 * width + 1 cells wide: 0.20 / 0.225 / 0.25 m ahead, or
+    with ``released`` (traced bool) the released program's 0.20 / 0.25 m."""
     res = cfg.resolution_m
     ahead = jnp.array([0.20, 0.225, 0.25]) / res
     lat = jnp.arange(-4, 5, dtype=jnp.float32)
     d = jnp.array([jnp.cos(heading_map), jnp.sin(heading_map)])
     n = jnp.array([-d[1], d[0]])
     pts = agent_cell[None, None] + ahead[:, None, None] * d + lat[None, :, None] * n
-    width = jnp.where(released, jnp.clip(stuck - 1, 0, 2), jnp.minimum(stuck, 4))
-    row_on = jnp.where(released, jnp.array([True, False, True]), True)
+    row_on = jnp.where(released, jnp.array([True, False, True]), jnp.array([True, True, True]))
     use = row_on[:, None] & (jnp.abs(lat)[None, :] <= width)
     rc = jnp.round(pts).astype(jnp.int32).reshape(-1, 2)
     M = cfg.map_cells
     ok = use.ravel() & jnp.all((rc >= 0) & (rc < M), axis=-1)
     return marks.at[jnp.clip(rc[:, 1], 0, M - 1), jnp.clip(rc[:, 0], 0, M - 1)].max(ok)
+
+
+def mark_width(stuck, released):
+    """Half-width (cells) of the collision marks after ``stuck`` >= 1 consecutive blocked steps:
+    min(stuck, 4) (3-9 cells wide), or the released program's min(stuck - 1, 2) (1, 3, 5)."""
+    return jnp.where(released, jnp.clip(stuck - 1, 0, 2), jnp.minimum(stuck, 4))
 
 
 def _window(st, agent, c):
@@ -212,13 +215,13 @@ def act(config: SNMConfig, st: PolicyState, obs):
     goal = coords.world_to_map(obs["goal"], st.start, c)
     # collision marks for a blocked forward step (wider when stuck repeatedly)
     stuck = jnp.where(obs["blocked"], st.stuck + 1, 0)
-    marks = jnp.where(obs["blocked"], _mark_collision(st.marks, agent, heading_map, stuck, h.released_marks, c),
-                      st.marks)
+    marks = jnp.where(obs["blocked"], _mark_collision(st.marks, agent, heading_map, mark_width(stuck, h.released_marks),
+                                                      c, h.released_marks), st.marks)
     # 3. prediction and 4. dynamic obstacles
     hist_xy, hist_valid = prediction.push_history(st.hist_xy, st.hist_valid, obs["humans_xy"],
                                                   obs["humans_valid"])
     st = st.replace(hist_xy=hist_xy, hist_valid=hist_valid)
-    centres, radii, mask, life, preds = _predicted_disks(config, st, obs)
+    centres, radii, mask, preds, life = _predicted_disks(config, st, obs)
     expire = dynamic.stamp_disks(st.expire, coords.world_to_map(centres, st.start, c), radii, mask,
                                  st.t, life, c.max_disk_cells)
     # 5. local window (re-centred on the robot every ``recentre_every`` steps) and planner

@@ -86,7 +86,7 @@ def _active_at(st, cfg, xy):
     return bool(np.asarray(dynamic.active(st.expire, st.t - 1))[cell[1], cell[0]])
 
 
-@pytest.mark.parametrize("pred_decay,alive_after", [(0.0, False), (5.0, True)])
+@pytest.mark.parametrize("pred_decay,alive_after", [(0.0, False), (5.0, True), (-1.0, True)])
 def test_predicted_disks_live_pred_decay_steps_and_the_trail_t_decay(pred_decay, alive_after):
     h = Hyper(d_step=0.1, pred_decay=pred_decay, orientation_prediction=True, history_prediction=False)
     last = 6.0 + 0.1 * 4  # the human's last position (step 4); it is gone at step 5
@@ -163,8 +163,8 @@ def test_collision_marks_grow_with_consecutive_blocked_steps(released, widths):
     """Facing +x on a 5 cm grid both rules mark the columns 4 and 5 cells ahead (0.225 m rounds to 4)."""
     agent = jnp.array([100.0, 120.0])
     for stuck, w in zip([1, 2, 3, 4], widths):
-        m = np.asarray(snm._mark_collision(jnp.zeros((256, 256), bool), agent, 0.0, jnp.int32(stuck),
-                                           jnp.bool_(released), PCFG))
+        width = snm.mark_width(jnp.int32(stuck), jnp.bool_(released))
+        m = np.asarray(snm._mark_collision(jnp.zeros((256, 256), bool), agent, 0.0, width, PCFG, jnp.bool_(released)))
         rr, cc = np.nonzero(m)
         assert len(rr) == 2 * w, (stuck, len(rr))
         assert set(cc - 100) == {4, 5}
@@ -220,10 +220,10 @@ def test_released_method_values_and_overrides():
 
 
 def test_bad_values_of_the_new_options_are_refused_by_name():
-    with pytest.raises(ValueError, match=r"fusion_points must be in \[0.0, 10.0\]"):
-        snm.make_config(PCFG, Hyper(fusion_points=11.0))
+    with pytest.raises(ValueError, match=r"fusion_points must be in \[0.0, 100.0\]"):
+        snm.make_config(PCFG, Hyper(fusion_points=101.0))
     with pytest.raises(ValueError, match="pred_decay must be in"):
-        snm.make_config(PCFG, Hyper(pred_decay=-1.0))
+        snm.make_config(PCFG, Hyper(pred_decay=-0.5))
     with pytest.raises(ValueError, match="around_cost must be in"):
         snm.make_config(PCFG, Hyper(around_cost=float("nan")))
     with pytest.raises(ValueError, match="recentre_every must be in"):

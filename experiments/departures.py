@@ -77,48 +77,46 @@ def method_table(doc) -> str:
 
 
 def _per_episode(folder: pathlib.Path):
-    """{method: {metric: array}} and the seed of each episode, from a run's episodes.csv."""
+    """{method: {(seed, episode): {metric: value}}} from a run's episodes.csv."""
     import csv
 
-    import numpy as np
-
-    rows = list(csv.DictReader((folder / "episodes.csv").read_text().splitlines()))
-    per, seeds = {}, {}
-    for r in rows:
-        per.setdefault(r["method"], {k: [] for k in METRICS})
-        for k in METRICS:
-            per[r["method"]][k].append(float(r[k]))
-        seeds.setdefault(r["method"], []).append(int(r["seed"]))
-    return ({m: {k: np.asarray(v) for k, v in d.items()} for m, d in per.items()},
-            {m: np.asarray(v) for m, v in seeds.items()})
+    per = {}
+    for r in csv.DictReader((folder / "episodes.csv").read_text().splitlines()):
+        per.setdefault(r["method"], {})[(int(r["seed"]), int(r["episode"]))] = {k: float(r[k]) for k in METRICS}
+    return per
 
 
 def bench_table(out: pathlib.Path) -> str:
     """One line per (benchmark row, method): H-Coll as is and with the rule, and the paired
-    difference (the same episode keys: the same layouts, starts, goals and routes; the rule
-    changes what happens in them) of H-Coll and Final, x100 with 95% intervals."""
+    difference of H-Coll and Final (x100, 95% interval) over the episodes both runs hold (the same
+    keys: the same layouts, starts, goals and routes; the rule changes what happens in them)."""
+    import numpy as np
+
     from experiments.stats import paired
 
     base = out / "benchmark" / "default"
     if not (base / "episodes.csv").exists():
         return ""
-    b, seeds = _per_episode(base)
-    head = ("| row | released benchmark | snmap default | method | H-Coll (default -> rule) | paired H-Coll | paired Final |\n"
-            "|---|---|---|---|---|---|---|")
+    b = _per_episode(base)
+    head = ("| row | released benchmark | snmap default | method | episodes | H-Coll (default -> rule) | "
+            "paired H-Coll | paired Final |\n|---|---|---|---|---|---|---|---|")
     lines = [head]
     for row in [*BENCH_ROWS, "released"]:
         f = out / "benchmark" / row
         if not (f / "episodes.csv").exists():
             continue
-        a, _ = _per_episode(f)
+        a = _per_episode(f)
         rel, ours = (BENCH_ROWS[row][:2] if row in BENCH_ROWS else ("all of the above", "none of them"))
         for m in BENCH_METHODS:
             if m not in a or m not in b:
                 continue
-            dh = paired(a[m]["H_Coll"], b[m]["H_Coll"], seeds[m])
-            dfin = paired(a[m]["Final"], b[m]["Final"], seeds[m])
-            lines.append(f"| {row} | {rel} | {ours} | {m} | {100 * b[m]['H_Coll'].mean():.2f} -> "
-                         f"{100 * a[m]['H_Coll'].mean():.2f} | {_cell(dh)} | {_cell(dfin)} |")
+            keys = sorted(set(a[m]) & set(b[m]))
+            seed_of = np.array([k[0] for k in keys])
+            va = {k: np.array([a[m][e][k] for e in keys]) for k in METRICS}
+            vb = {k: np.array([b[m][e][k] for e in keys]) for k in METRICS}
+            dh, dfin = paired(va["H_Coll"], vb["H_Coll"], seed_of), paired(va["Final"], vb["Final"], seed_of)
+            lines.append(f"| {row} | {rel} | {ours} | {m} | {len(keys)} | {100 * vb['H_Coll'].mean():.2f} -> "
+                         f"{100 * va['H_Coll'].mean():.2f} | {_cell(dh)} | {_cell(dfin)} |")
     return "\n".join(lines)
 
 

@@ -261,7 +261,7 @@ def test_departures_tables_recompute_from_the_runs(tmp_path):
     line = [ln for ln in table.splitlines() if ln.startswith("| fusion |")][0]
     want = f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}]"
     assert line.count(want) == 3 and "window" not in table
-    for row, vals in [("default", b), ("body", a)]:
+    for row, vals in [("default", np.concatenate([b, rng.random(20)])), ("body", a)]:  # paired on the common 50
         f = tmp_path / "benchmark" / row
         f.mkdir(parents=True)
         lines = ["method,seed,episode,SR,H_Coll,Final"]

@@ -82,6 +82,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:  # Ctrl-C: finished files are complete (written atomically)
         print(f"\nsnmap {args.command}: interrupted", file=sys.stderr)
         return 130
+    finally:
+        from experiments.evaluate import OutLock
+
+        OutLock.release_all()
 
 
 if __name__ == "__main__":

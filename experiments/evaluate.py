@@ -89,10 +89,8 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
         if points_dir is not None and save_dir is None:
             fp = fingerprint + _params_digest(name, params)
             point = pathlib.Path(points_dir) / f"{name.replace('/', '_')}-seed{seed}-{fp}.npz"
-            if agree(int(point.exists()), f"finished points ({point.name})"):
-                with np.load(point) as z:
-                    out = {"metrics": {k[2:]: z[k] for k in z.files if k.startswith("m_")},
-                           **{k[2:]: z[k] for k in z.files if k.startswith("r_")}}
+            out = load_point(point, episodes) if point.exists() else None
+            if agree(int(out is not None), f"finished points ({point.name})"):
                 print(f"{name} seed {seed}: {episodes} episodes loaded from {point}")
                 results[name] = (out["metrics"], out)
                 continue
@@ -110,6 +108,64 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
         if save_dir is not None and is_main():
             _save(save_dir / f"episodes-{name.replace('/', '_')}{tag}.npz", [out], env)
     return results
+
+
+def load_point(path, episodes: int):
+    """A finished (method, seed) written by ``evaluate``, or None when the file does not load
+    (truncated by a kill, another layout or episode count): it is named on stderr and recomputed."""
+    import sys
+    import zipfile
+
+    try:
+        with np.load(path) as z:
+            out = {"metrics": {k[2:]: z[k] for k in z.files if k.startswith("m_")},
+                   **{k[2:]: z[k] for k in z.files if k.startswith("r_")}}
+        if not set(METRICS + EXTRA) <= set(out["metrics"]) or {"ok", "redraws"} - set(out) \
+                or any(len(v) != episodes for v in out["metrics"].values()):
+            raise ValueError(f"not {episodes} episodes of every metric")
+        return out
+    except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
+        print(f"{path} does not load ({e.__class__.__name__}: {e}); it will be recomputed", file=sys.stderr)
+        return None
+
+
+class OutLock:
+    """An exclusive lock on an output folder while a command runs (process 0 only in a run of
+    several): a second snmap command writing into the same folder is refused in one line, instead
+    of both interleaving their files. ``snmap`` releases it when the command ends; the OS when the
+    process does (a killed run leaves no stale lock)."""
+
+    _held: dict = {}
+
+    @classmethod
+    def take(cls, folder):
+        import fcntl
+
+        folder = pathlib.Path(folder).resolve()
+        if not is_main() or folder in cls._held:
+            return
+        folder.mkdir(parents=True, exist_ok=True)
+        f = open(folder / ".snmap.lock", "a+")
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            f.seek(0)
+            who = (f.read().strip().splitlines() or ["another process"])[-1]
+            f.close()
+            raise ValueError(f"{folder} is being written by another snmap command ({who}); "
+                             "wait for it or use another --out") from None
+        f.seek(0)
+        f.truncate()
+        f.write(f"pid {os.getpid()}\n")
+        f.flush()
+        cls._held[folder] = f
+
+    @classmethod
+    def release_all(cls):
+        """Release every folder this process holds (at the end of a command)."""
+        for f in cls._held.values():
+            f.close()
+        cls._held.clear()
 
 
 def _params_digest(name: str, params) -> str:
@@ -195,6 +251,7 @@ def run_evaluation(args, methods, label: str = "evaluate"):
             reg[m](env)  # a bad --params folder fails here, before any episode runs
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
+    OutLock.take(out)
     seeds = [args.seed + k for k in range(args.seeds)]
     per_seed = []
     fp = fingerprint(env, args.episodes, hyper)

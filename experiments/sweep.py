@@ -140,7 +140,7 @@ def _save(fig, path):
 
 def run(args) -> int:
     from envs.rollout import run_episodes
-    from experiments.evaluate import build_env, check_common, episode_keys, method_registry, write_atomic
+    from experiments.evaluate import OutLock, build_env, check_common, episode_keys, method_registry, write_atomic
     from experiments.hosts import agree, is_main
     from experiments.stats import paired
     from experiments.ablation import FULL_METHODS
@@ -159,6 +159,7 @@ def run(args) -> int:
     env = build_env(args)
     out = pathlib.Path(args.out)
     (out / "points").mkdir(parents=True, exist_ok=True)
+    OutLock.take(out)
     seeds = [args.seed + k for k in range(args.seeds)]
     from experiments.methods import method_hyper
 

@@ -57,6 +57,23 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     np.savez(point, **z)
     assert main(common + ["--out", str(b)]) == 0
     assert json.loads((b / "results.json").read_text())["methods"]["astar"]["SR"]["mean"] == 0.0
+    # a point that does not load (truncated by a kill) is named and recomputed, never read
+    point.write_bytes(point.read_bytes()[:200])
+    capsys.readouterr()
+    assert main(common + ["--out", str(b)]) == 0
+    cap = capsys.readouterr()
+    assert f"{point} does not load" in cap.err and "loaded from" not in cap.out
+    assert json.loads((b / "results.json").read_text())["methods"] == rb["methods"]
+    # a second command writing into the same folder is refused in one line
+    import fcntl
+
+    with open(b / ".snmap.lock", "a+") as held:
+        fcntl.flock(held, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        held.truncate(0)
+        held.write("pid 12345\n")
+        held.flush()
+        assert main(common + ["--out", str(b)]) == 2
+        assert "is being written by another snmap command (pid 12345)" in capsys.readouterr().err
     # another configuration is another point: run, not loaded
     capsys.readouterr()
     assert main(common + ["--out", str(b), "--humans", "1"]) == 0

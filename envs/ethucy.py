@@ -73,6 +73,16 @@ def scene_files(data_dir: str) -> list[tuple[str, str]]:
     return sorted(out)
 
 
+def scenes(data_dir: str) -> list[tuple[str, list[str]]]:
+    """(scene name, its track files) under ``data_dir``: a sub-folder is one scene, however many
+    files it splits its recording into (the protocol pools a scene's windows); a file directly in
+    ``data_dir`` is a scene of its own. Sorted by name."""
+    out: dict[str, list[str]] = {}
+    for name, path in scene_files(data_dir):
+        out.setdefault(name, []).append(path)
+    return sorted(out.items())
+
+
 def windows(tr: Tracks, obs: int = 8, pred: int = 12, min_peds: int = 2):
     """The standard (Social GAN) windows: ``obs + pred`` consecutive frames of the file, sliding by
     one frame; a pedestrian counts in a window when present in all of them, and a window is kept

@@ -181,11 +181,15 @@ def policy_defaults(obs_len: int):
 
 
 def load(data_dir: str, obs: int, pred: int):
+    """Scenes as (name, observed [P, obs, 2], future [P, pred, 2], windows): each scene's windows
+    pooled over its files (windows slide within a file; a scene's score is the mean over all of its
+    pedestrian-windows, as the protocol computes it)."""
     scenes = []
-    for name, path in ethucy.scene_files(data_dir):
-        xy, w = ethucy.windows(ethucy.read_tracks(path, name), obs, pred)
+    for name, paths in ethucy.scenes(data_dir):
+        parts = [ethucy.windows(ethucy.read_tracks(p, name), obs, pred) for p in paths]
+        xy = np.concatenate([x for x, _ in parts]) if parts else np.zeros((0, obs + pred, 2))
         if len(xy):
-            scenes.append((name, xy[:, :obs], xy[:, obs:], len(np.unique(w))))
+            scenes.append((name, xy[:, :obs], xy[:, obs:], sum(len(np.unique(w)) for _, w in parts)))
     if not scenes:
         raise ValueError(f"--data: no scene under {data_dir!r} has a window of {obs + pred} frames "
                          "with two pedestrians present throughout")

@@ -156,3 +156,36 @@ def test_the_policy_stamps_the_velocity_prediction_when_selected():
     assert np.asarray(mask).reshape(2, 9)[:, 5:].sum() == 0  # no second (unfused) set
     off = snm._predicted_disks(snm.make_config(c, hyp.replace(velocity_predictor=False)), st, obs)[0]
     assert not np.allclose(np.asarray(off)[:n].reshape(2, 9, 2)[:, 1:5], want, atol=1e-3)
+
+
+def test_a_scene_split_over_two_files_pools_its_windows(tmp_path):
+    """A scene is its folder: the windows of its files are pooled before averaging (the protocol),
+    not averaged file by file; a file directly in --data is a scene of its own."""
+    def walkers(n_frames, bend):
+        rows = []
+        for i in range(n_frames):
+            f = 10 * i
+            rows.append((f, 1, 0.1 * i, 0.0))  # straight: constant velocity is exact
+            rows.append((f, 2, 0.1 * i, 1.0 + bend * i * i))  # bending: constant velocity errs
+        return rows
+
+    scene = tmp_path / "data" / "split"
+    scene.mkdir(parents=True)
+    _write(scene / "part1.txt", walkers(30, 0.0))  # 11 windows, no error
+    _write(scene / "part2.txt", walkers(22, 0.002))  # 3 windows, bending
+    _write(tmp_path / "data" / "alone.txt", walkers(21, 0.001))
+    loaded = pe.load(str(tmp_path / "data"), 8, 12)
+    assert [s[0] for s in loaded] == ["alone", "split"]
+    name, o, f, n_windows = loaded[1]
+    assert n_windows == 11 + 3 and o.shape == (2 * 14, 8, 2)
+    table, _ = pe.evaluate_all(loaded, 8, 12, fit_steps=1)
+    # independent: constant velocity over every pedestrian-window of both files, pooled
+    ade = []
+    for part in ("part1.txt", "part2.txt"):
+        xy, _ = ethucy.windows(ethucy.read_tracks(str(scene / part)), 8, 12)
+        v = xy[:, 7] - xy[:, 6]
+        guess = xy[:, 7][:, None] + np.arange(1, 13)[None, :, None] * v[:, None]
+        ade.append(np.linalg.norm(guess - xy[:, 8:], axis=-1).mean(1))
+    pooled = np.concatenate(ade).mean()
+    assert table["cvm"]["split"]["ADE"] == pytest.approx(pooled, rel=1e-4)
+    assert abs(pooled - np.mean([a.mean() for a in ade])) > 0.01  # the file-by-file mean differs

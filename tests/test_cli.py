@@ -1,6 +1,7 @@
 """The snmap command line: outputs, determinism and clear errors for bad flags."""
 
 import json
+import math
 
 import numpy as np
 import pytest
@@ -80,8 +81,14 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     assert "loaded from" not in capsys.readouterr().out
     assert len(list((b / "points").glob("astar-seed3-*.npz"))) == 2
     m = ra["methods"]["astar"]
-    for k in ["SR", "SPL", "PSC", "H_Coll", "Final"]:
-        assert 0.0 <= m[k]["mean"] <= 1.0 and m[k]["ci95"][0] <= m[k]["mean"] <= m[k]["ci95"][1]
+    import csv
+
+    rows = list(csv.DictReader((a / "episodes.csv").read_text().splitlines()))
+    for k in ["SR", "SPL", "PSC", "H_Coll", "Final"]:  # the summary recomputes from the per-episode CSV
+        x = np.array([float(r[k]) for r in rows])
+        half = 1.96 * x.std(ddof=1) / 2.0
+        assert m[k]["mean"] == pytest.approx(x.mean(), abs=1e-5)
+        assert m[k]["ci95"] == pytest.approx([x.mean() - half, x.mean() + half], abs=1e-5)
     assert m["SPL"]["mean"] <= m["SR"]["mean"] + 1e-9
     assert ra["episodes"] == 4 and ra["seeds"] == [3]
     ep = np.load(a / "episodes-astar.npz")
@@ -118,7 +125,11 @@ def test_paired_difference_and_episode_csv(tmp_path):
     d = doc["methods"]["socialnav_map/no_dynamic_obstacles"]["paired_vs"]["astar"]["Final"]
     want = np.mean(np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"]))
     assert d["mean"] == pytest.approx(want, abs=1e-5)
-    assert d["ci95"][0] <= d["mean"] <= d["ci95"][1] and 0.0 <= d["p"] <= 1.0
+    diff = np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"])
+    se = diff.std(ddof=1) / np.sqrt(len(diff))  # from the CSV (6 digits): the paired interval and test
+    assert d["ci95"] == pytest.approx([want - 1.96 * se, want + 1.96 * se], abs=1e-5)
+    if se > 0:
+        assert d["p"] == pytest.approx(math.erfc(abs(want / se) / math.sqrt(2)), abs=1e-3)
 
 
 def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, capsys):
@@ -227,7 +238,8 @@ def test_min_human_distance_is_summarised_over_episodes_with_humans_only():
     seeds = np.array([0, 0, 1, 1])
     s = summarise_metric("min_human_m", x, seeds)
     assert s["mean"] == 2.0 and s["episodes"] == 2 and s["seed_means"] == [1.0, 3.0]
-    assert all(math.isfinite(v) for v in s["ci95"] + s["boot95"])
+    assert s["ci95"] == pytest.approx([2.0 - 1.96 * math.sqrt(2) / math.sqrt(2), 2.0 + 1.96])  # sd of (1, 3)
+    assert s["boot95"] == [2.0, 2.0]  # one finite episode per seed, resampled within its seed: no spread
     assert summarise_metric("min_human_m", np.full(3, np.inf), np.zeros(3)) == {"mean": None, "episodes": 0}
     # no NaN/Infinity in JSON
     json.dumps(s, allow_nan=False)

@@ -102,10 +102,9 @@ def test_humans_keep_apart(random_rollouts, env):
         n = h.shape[1]
         d[:, np.arange(n), np.arange(n)] = np.inf
         closest = min(closest, d.min())
-    # bodies (0.3 m radius) never overlap: two humans stepping at once can close by at most
-    # one step each beyond the 0.65 m rule, but the rule is checked against the others' new
-    # positions only at the next step
-    assert closest >= 2 * env.cfg.humans.radius_m - 0.2, closest
+    # bodies (0.3 m radius) never overlap: every move is checked against the positions already
+    # decided this step, so no two centres come within 2 r + 5 cm (they start >= 1.2 m apart)
+    assert closest >= 2 * env.cfg.humans.radius_m + 0.05 - 1e-5, closest
 
 
 def test_step_compiles_once(env):

@@ -93,18 +93,20 @@ def _one_walker(env, start, goal, heading):
 
 
 def test_two_humans_walking_head_on_never_overlap():
-    # fast_crowd's 0.25 m steps, 0.95 m apart, walking toward each other: each move alone keeps
-    # 0.7 m to the other's old position, so checked against old positions both would move and
-    # end 0.45 m apart (bodies overlap); checked one after the other, the second waits
+    # fast_crowd's 0.25 m steps, 1.1 m apart, walking toward each other. The first moves (0.85 m
+    # to the other: nobody within 0.8 m ahead, so the "ahead" rule does not act); the second, 0.85 m
+    # from the first's new position (not ahead either), would end 0.6 m from it: only the rule that
+    # checks each move against the positions already decided this step (2 r + 5 cm) stops it.
+    # Checked against the old positions it would move (0.85 m from the first's old position).
     env = SocialNavEnv(small("fast_crowd"), heights=np.zeros((128, 128), np.float32))
-    ep, hs = _walkers(env, [((2.0, 3.2), (5.0, 3.2)), ((2.95, 3.2), (0.5, 3.2))], np.nan, speed=0.25)
+    ep, hs = _walkers(env, [((2.0, 3.2), (5.0, 3.2)), ((3.1, 3.2), (0.5, 3.2))], np.nan, speed=0.25)
     step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.f))
     gaps = []
     for i in range(30):
         hs = step(jax.random.PRNGKey(i), hs)
         gaps.append(float(jnp.linalg.norm(hs.xy[0] - hs.xy[1])))
-    assert min(gaps) >= 2 * env.cfg.humans.radius_m, min(gaps)
-    assert min(gaps) < 0.95  # they did walk toward each other
+    assert min(gaps) >= 2 * env.cfg.humans.radius_m + 0.05 - 1e-5, min(gaps)
+    assert gaps[0] == pytest.approx(0.85, abs=1e-4)  # the first moved, the second waited
 
 
 def test_human_turns_in_place_then_walks_at_its_speed_then_stands():

@@ -222,11 +222,26 @@ def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):
         walked = np.linalg.norm(np.diff(ep["robot"][e, : n + 1, :2], axis=0), axis=1).sum()
         assert abs(walked - float(r["path_m"])) < 1e-3
     b = tmp_path / "b"
-    assert main(["evaluate", "--methods", "orca_falcon", "--episodes", "2", "--scenario", "buildings",
-                 "--out", str(b)]) == 0
+    assert main(["evaluate", "--methods", "astar", "--episodes", "2", "--scenario", "buildings",
+                 "--out", str(b), "--save-episodes"]) == 0
     r = json.loads((b / "results.json").read_text())
     assert r["scenario"]["name"] == "buildings" and r["scenario"]["config"]["scene"]["size_m"] == 16.0
-    assert "orca_falcon" in r["methods"]
+    # the episodes ran on the buildings plans of their keys (rebuilt here from the key), not apartments
+    import jax
+
+    from envs.config import scenario_config
+    from envs.floorplan import generate
+    from experiments.evaluate import episode_keys
+
+    ep = np.load(b / "episodes-astar.npz")
+    rows = list(csv.DictReader(open(b / "episodes.csv")))
+    scene = scenario_config("buildings")
+    for e, key in enumerate(episode_keys(0, 2)):
+        assert rows[e]["redraws"] == "0"
+        plan = np.asarray(generate(jax.random.split(key, 4)[0], scene)) > 0
+        assert plan.shape == (320, 320)
+        np.testing.assert_array_equal(ep["occupancy"][e], plan)
+        assert 3.0 <= float(ep["geodesic_m"][e]) <= 14.0
 
 
 def test_min_human_distance_is_summarised_over_episodes_with_humans_only():

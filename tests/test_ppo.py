@@ -219,7 +219,29 @@ def test_shipped_params_load(room_env):
         pol = make(room_env)
         st = room_env.reset(jax.random.PRNGKey(0))
         a = pol.act(pol.params, pol.init(pol.params, st.obs, st.pipeline_state), st.obs, st.pipeline_state)[1]
-        assert 0 <= int(a) <= 3
+        assert a.shape == () and a.dtype == jnp.int32
+
+
+@pytest.mark.slow
+def test_shipped_params_reproduce_the_published_episodes():
+    """The shipped policies on the default preset give the per-episode numbers published in
+    docs/results/baselines_ppo (seed 0, episode 1, a short one): loading, features and the argmax
+    all agree."""
+    import csv
+    import pathlib
+
+    from envs.config import preset
+    from envs.rollout import run_episodes
+    from experiments.evaluate import episode_keys
+
+    env = SocialNavEnv(preset("socialnav_map"))
+    rows = {r["method"]: r for r in csv.DictReader((pathlib.Path(__file__).resolve().parents[1] /
+                                                      "docs/results/baselines_ppo/episodes.csv").open())
+            if r["seed"] == "0" and r["episode"] == "1"}
+    for name, make in (("ppo", ppo.make), ("ppo_proximity", ppo.make_proximity)):
+        m = run_episodes(env, make(env), episode_keys(0, 2)[1:], slots=1)["metrics"]
+        for k in ("SR", "H_Coll", "Final", "steps", "path_m"):
+            assert float(m[k][0]) == pytest.approx(float(rows[name][k]), rel=1e-5), (name, k)
 
 
 @pytest.mark.slow

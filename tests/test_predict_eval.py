@@ -123,7 +123,15 @@ def test_predict_eval_cli_writes_the_methods_and_refuses_bad_flags(tmp_path, cap
     assert r["windows"] == sum(s["windows"] for s in r["scenes"].values()) > 1000
     for m in ["cvm", "history", "orientation", "fusion", "fusion/alpha=0.5", "fusion/fitted", "velocity/fitted"]:
         assert set(r["methods"][m]["scenes"]) == {"eth", "hotel", "zara1"}
-        assert np.isfinite(r["methods"][m]["ADE"]) and r["methods"][m]["FDE"] >= r["methods"][m]["ADE"] * 0.5
+        for k in ("ADE", "FDE"):  # the headline is the mean over the scenes
+            assert r["methods"][m][k] == pytest.approx(np.mean([v[k] for v in r["methods"][m]["scenes"].values()]))
+    # constant velocity per scene, recomputed in NumPy from the bundled files
+    for name, paths in ethucy.scenes(ethucy.DATA_DIR):
+        xy = np.concatenate([ethucy.windows(ethucy.read_tracks(p), 8, 12)[0] for p in paths])
+        guess = xy[:, 7][:, None] + np.arange(1, 13)[None, :, None] * (xy[:, 7] - xy[:, 6])[:, None]
+        err = np.linalg.norm(guess - xy[:, 8:], axis=-1)
+        assert r["methods"]["cvm"]["scenes"][name]["ADE"] == pytest.approx(err.mean(), rel=1e-4)
+        assert r["methods"]["cvm"]["scenes"][name]["FDE"] == pytest.approx(err[:, -1].mean(), rel=1e-4)
     # the policy's alpha = 0.5 is the "fusion" row
     assert r["methods"]["fusion"]["ADE"] == r["methods"]["fusion/alpha=0.5"]["ADE"]
     # each held-out scene's fit never saw it: three different parameter sets

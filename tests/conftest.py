@@ -1,7 +1,24 @@
 import os
 
+# Loading a cached program makes XLA:CPU log harmless lines at ERROR level (as snmap does, hide them).
+os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
 # Two XLA host devices, as snmap uses, so that the sharded paths are tested.
 # Must be set before jax is imported anywhere.
 _flag = "--xla_force_host_platform_device_count"
 if _flag not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {_flag}=2").strip()
+
+
+def pytest_configure(config):
+    """One persistent compilation cache for the whole run: tests that build the same programs
+    (the same env layouts and slot counts in different modules) load them instead of compiling
+    again. A fresh folder per run (an empty cache, as CI has), unless SNMAP_TEST_CACHE names one."""
+    import tempfile
+
+    import jax
+
+    path = os.environ.get("SNMAP_TEST_CACHE") or tempfile.mkdtemp(prefix="snmap-test-jax-")
+    os.environ["SNMAP_CACHE_DIR"] = path  # the CLI tests' `main()` sets the same folder
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

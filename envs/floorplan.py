@@ -167,8 +167,10 @@ def load_map_file(path, resolution_m: float, wall_height_m: float = 2.5) -> np.n
                 occ = np.asarray(im.convert("L")) < 128
         else:
             raise ValueError(f"--map {path}: unsupported file type {suffix!r}; allowed: .png, .npy")
-    except ValueError:
-        raise
+    except ValueError as e:
+        if str(e).startswith("--map"):
+            raise
+        raise ValueError(f"--map {path}: cannot read file ({e})") from None  # e.g. a truncated .npy
     except Exception as e:  # unreadable or corrupt file
         raise ValueError(f"--map {path}: cannot read file ({e})") from None
     if occ.ndim != 2 or min(occ.shape) < 16:

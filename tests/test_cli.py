@@ -15,8 +15,9 @@ def test_bench_eikonal_writes_json(tmp_path, capsys):
     rows = json.loads(out.read_text())["eikonal"]
     assert [r["size"] for r in rows] == [24, 40]
     for r in rows:
-        # speed is the benchmark's to report, not a test's to assert: only that both sides were timed
-        assert r["jax_ms_per_grid"] > 0 and r["skfmm_ms_per_grid"] > 0 and np.isfinite(r["ratio"])
+        # speed is the benchmark's to report, not a test's to assert: the ratio is of the two timings
+        assert r["ratio"] == pytest.approx(r["jax_ms_per_grid"] / r["skfmm_ms_per_grid"], rel=1e-2)
+        assert r["batch"] == 4
         assert r["max_abs_diff_vs_skfmm_order1"] <= 0.01
     assert "| grid |" in capsys.readouterr().out
 

@@ -283,6 +283,12 @@ def test_map_files(tmp_path):
     np.save(tmp_path / "f.npy", np.zeros((40, 40), np.float32))
     with pytest.raises(ValueError, match="bool"):
         load_map_file(tmp_path / "f.npy", 0.05)
+    # truncated files (a copy cut short) are refused naming the file
+    for name in ("m.npy", "m.png"):
+        cut = tmp_path / f"cut-{name}"
+        cut.write_bytes((tmp_path / name).read_bytes()[:-40])
+        with pytest.raises(ValueError, match=rf"--map {cut}: cannot read file"):
+            load_map_file(cut, 0.05)
 
 
 def test_config_errors_name_the_field():

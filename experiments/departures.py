@@ -62,7 +62,7 @@ def method_table(doc) -> str:
     lines = [head]
     for row, (paper, rel, ours) in METHOD_ROWS.items():
         name = f"socialnav_map/released_{row}"
-        if name not in m:
+        if name not in m or "paired_vs" not in m[name]:
             continue
         d = m[name]["paired_vs"]["socialnav_map"]
         lines.append(f"| {row} | {paper} | {rel} | {ours} | " + " | ".join(_cell(d[k]) for k in METRICS) + " |")
@@ -120,6 +120,36 @@ def bench_table(out: pathlib.Path) -> str:
     return "\n".join(lines)
 
 
+def finished_doc(args, methods):
+    """The paired summary of the methods whose points (``evaluate``'s, in ``OUT/points``) have all
+    their seeds finished, without running anything: for ``--table-only`` while a run goes on."""
+    import numpy as np
+
+    from experiments import stats
+    from experiments.evaluate import build_env, fingerprint, load_point
+    from sncore.config import parse_set
+
+    env = build_env(args)
+    fp = fingerprint(env, args.episodes, parse_set(args.set))
+    seeds = [args.seed + k for k in range(args.seeds)]
+    per = {}
+    for m in methods:
+        parts = []
+        for s in seeds:
+            f = pathlib.Path(args.out) / "points" / f"{m.replace('/', '_')}-seed{s}-{fp}.npz"
+            parts.append(load_point(f, args.episodes) if f.exists() else None)
+        if all(p is not None for p in parts):
+            per[m] = {k: np.concatenate([p["metrics"][k] for p in parts]) for k in stats.METRICS}
+    seed_of = np.repeat(seeds, args.episodes)
+    doc = {"episodes": args.episodes, "seeds": seeds, "methods": {}}
+    ref = methods[0]
+    for m, v in per.items():
+        doc["methods"][m] = {k: stats.summarise(v[k], seed_of) for k in stats.METRICS}
+        if m != ref and ref in per:
+            doc["methods"][m]["paired_vs"] = {ref: {k: stats.paired(v[k], per[ref][k], seed_of) for k in stats.METRICS}}
+    return doc
+
+
 def run(args) -> int:
     from experiments.evaluate import check_common, run_evaluation, write_atomic
     from experiments.hosts import is_main
@@ -130,13 +160,22 @@ def run(args) -> int:
         methods = ["socialnav_map"] + [f"socialnav_map/released_{k}" for k in DEPARTURES]
         if args.whole:
             methods.append("socialnav_map/released")
-        a = copy.copy(args)
-        a.paired_with = "socialnav_map"
-        check_common(a, methods)
-        doc = run_evaluation(a, methods, label="departures")
-        if is_main():
-            write_atomic(out / "departures.md", method_table(doc) + "\n")
-    if args.part in ("benchmark", "all"):
+        if args.table_only:
+            doc = finished_doc(args, methods)
+            if "socialnav_map" in doc["methods"]:
+                write_atomic(out / "departures.md", method_table(doc) + "\n")
+                print(method_table(doc))
+        else:
+            a = copy.copy(args)
+            a.paired_with = "socialnav_map"
+            check_common(a, methods)
+            doc = run_evaluation(a, methods, label="departures")
+            if is_main():
+                write_atomic(out / "departures.md", method_table(doc) + "\n")
+    if args.part in ("benchmark", "all") and args.table_only:
+        write_atomic(out / "benchmark.md", bench_table(out) + "\n")
+        print(bench_table(out))
+    elif args.part in ("benchmark", "all"):
         for row, envs in [("default", []), *((r, v[2]) for r, v in BENCH_ROWS.items()), ("released", BENCH_ALL)]:
             a = copy.copy(args)
             a.env = list(args.env) + envs
@@ -156,6 +195,7 @@ def add_parser(sub):
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--part", choices=["method", "benchmark", "all"], default="all", help="which rows to run")
     p.add_argument("--whole", action="store_true", help="also run socialnav_map/released (every method row at once)")
+    p.add_argument("--table-only", action="store_true", help="write the tables from what has finished; run nothing")
     p.add_argument("--out", default="runs/departures", help="output folder (rerun with the same arguments to resume)")
     add_common(p)
     p.set_defaults(func=run, episodes=1000)

@@ -13,10 +13,14 @@ if _flag not in os.environ.get("XLA_FLAGS", ""):
 def pytest_configure(config):
     """One persistent compilation cache for the whole run: tests that build the same programs
     (the same env layouts and slot counts in different modules) load them instead of compiling
-    again. A fresh folder per run (an empty cache, as CI has), unless SNMAP_TEST_CACHE names one."""
+    again. A fresh folder per run (an empty cache, as a fresh machine has), unless SNMAP_TEST_CACHE
+    names one; SNMAP_TEST_NOCACHE=1 turns it off (to measure what it saves)."""
     import tempfile
 
     import jax
+
+    if os.environ.get("SNMAP_TEST_NOCACHE"):
+        return
 
     path = os.environ.get("SNMAP_TEST_CACHE") or tempfile.mkdtemp(prefix="snmap-test-jax-")
     os.environ["SNMAP_CACHE_DIR"] = path  # the CLI tests' `main()` sets the same folder

@@ -275,3 +275,28 @@ def test_departures_tables_recompute_from_the_runs(tmp_path):
     d6 = stats.paired(a6, b6, seed_of)
     assert f"{100 * d6['mean']:+.2f} [{100 * d6['ci95'][0]:+.2f}, {100 * d6['ci95'][1]:+.2f}]" in rows[0]
     assert f"{100 * b6.mean():.2f} -> {100 * a6.mean():.2f}" in rows[0]
+
+
+def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
+    """`snmap departures --table-only` pairs the methods whose points are all there and runs none."""
+    from experiments import departures, stats
+    from experiments.cli import build_parser
+    from experiments.evaluate import EXTRA, build_env, fingerprint
+    from sncore.config import parse_set
+
+    args = build_parser().parse_args(["departures", "--part", "method", "--table-only", "--episodes", "5",
+                                      "--out", str(tmp_path)])
+    fp = fingerprint(build_env(args), 5, parse_set([]))
+    rng = np.random.default_rng(2)
+    vals = {}
+    (tmp_path / "points").mkdir()
+    for m in ("socialnav_map", "socialnav_map/released_marks"):
+        vals[m] = {k: rng.random(5) for k in stats.METRICS + EXTRA}
+        np.savez(tmp_path / "points" / f"{m.replace('/', '_')}-seed0-{fp}.npz",
+                 **{f"m_{k}": v for k, v in vals[m].items()}, r_ok=np.ones(5, bool), r_redraws=np.zeros(5, int))
+    assert departures.run(args) == 0
+    table = (tmp_path / "departures.md").read_text()
+    d = stats.paired(vals["socialnav_map/released_marks"]["Final"], vals["socialnav_map"]["Final"], np.zeros(5))
+    line = [ln for ln in table.splitlines() if ln.startswith("| marks |")][0]
+    assert line.endswith(f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}] |")
+    assert "| fusion |" not in table  # not finished: no row

@@ -156,7 +156,10 @@ def _predicted_disks(config, st, obs):
     radii = jnp.concatenate([jnp.full((N, 1), h.r_human / res), jnp.full((N, 2 * K), h.pred_width / res)], axis=1)
     life = jnp.concatenate([jnp.full((N, 1), h.t_decay), jnp.full((N, 2 * K), pred_life)], axis=1)
     # the released band around each predicted point (off without it)
-    b_xy, b_r = prediction.band_samples(centres[:, 1:], heading, K)  # [N, 2K, S, 2], [N, 2K, S] cells
+    # (k counts 1..K along each of the two trajectories)
+    b_xy, b_r = prediction.band_samples(centres[:, 1:].reshape(2 * N, K, 2), jnp.repeat(heading, 2), K)
+    S = b_r.shape[-1]
+    b_xy, b_r = b_xy.reshape(N, 2 * K, S, 2), b_r.reshape(N, 2 * K, S)  # cells
     b_on = jnp.broadcast_to(pred_on[..., None], b_r.shape) & band & (b_r > 0)
     return (jnp.concatenate([centres.reshape(-1, 2), b_xy.reshape(-1, 2)]),
             jnp.concatenate([radii.reshape(-1), b_r.reshape(-1)]),

@@ -300,3 +300,16 @@ def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
     line = [ln for ln in table.splitlines() if ln.startswith("| marks |")][0]
     assert line.endswith(f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}] |")
     assert "| fusion |" not in table  # not finished: no row
+
+
+def test_without_fusion_the_band_covers_both_trajectories_alike():
+    """released/no_fusion stamps the band along the history and the orientation trajectories,
+    k counting 1..K along each (so the second one's far points are stamped too)."""
+    h = Hyper(band_footprint=True, fusion=False, d_step=0.1)
+    cfg = snm.make_config(PCFG, h)
+    st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))
+    for t in range(4):  # walking +x at 0.1 m/step, facing +y: history says +x, heading says +y
+        st, _, _ = ACT(cfg, st, _obs([5.0, 5.0, 0.0], humans=[6.0 + 0.1 * t, 6.0], heading=math.pi / 2))
+    last = 6.3
+    assert _active_at(st, cfg, [last + 1.0, 6.0])  # history's k = 10
+    assert _active_at(st, cfg, [last, 7.0])  # orientation's k = 10

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import pathlib
 
 # row -> (the paper's text, the released code, snmap's default)

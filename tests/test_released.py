@@ -3,6 +3,7 @@ against hand-built cases and closed forms: the band's offsets and weights, the f
 first three points, one-step predictions, the around cost, the clearing rule, the marks'
 growth and re-centring the window every 10 steps."""
 
+import dataclasses
 import math
 
 import numpy as np
@@ -172,7 +173,7 @@ def test_collision_marks_grow_with_consecutive_blocked_steps(released, widths):
 
 
 def test_window_is_recentred_every_10_steps():
-    cfg = snm.make_config(dataclass_replace(PCFG, recentre_every=10))
+    cfg = snm.make_config(dataclasses.replace(PCFG, recentre_every=10))
     cfg1 = snm.make_config(PCFG)
     origins, origins1 = [], []
     st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))
@@ -193,12 +194,6 @@ def test_window_is_recentred_every_10_steps():
         st, _, info = ACT(cfg, st, _obs([5.0 + 0.6 * t, 5.0, 0.0], goal=(12.0, 5.0)))
         seen.append(tuple(np.asarray(info["window_origin"])))
     assert seen[1] == seen[0] and seen[3] != seen[0]
-
-
-def dataclass_replace(c, **kw):
-    import dataclasses
-
-    return dataclasses.replace(c, **kw)
 
 
 def test_released_method_values_and_overrides():

@@ -6,7 +6,8 @@ import dataclasses
 import math
 
 
-def _check(name: str, value, lo, hi, *, lo_open: bool = False):
+def check_range(name: str, value, lo, hi, *, lo_open: bool = False):
+    """Refuse ``value`` outside [lo, hi] (or (lo, hi]) or NaN, in one line naming the field."""
     ok = (value > lo if lo_open else value >= lo) and value <= hi
     if not ok or (isinstance(value, float) and math.isnan(value)):
         left = "(" if lo_open else "["
@@ -27,14 +28,14 @@ class CameraConfig:
     noise_std_m: float = 0.0  # additive Gaussian noise on valid pixels
 
     def __post_init__(self):
-        _check("camera.width", self.width, 4, 640)
-        _check("camera.height", self.height, 4, 480)
-        _check("camera.hfov_deg", self.hfov_deg, 10.0, 170.0)
-        _check("camera.height_m", self.height_m, 0.05, 2.4)
-        _check("camera.tilt_deg", self.tilt_deg, -45.0, 60.0)
-        _check("camera.max_depth_m", self.max_depth_m, 0.5, 20.0)
-        _check("camera.min_depth_m", self.min_depth_m, 0.0, self.max_depth_m)
-        _check("camera.noise_std_m", self.noise_std_m, 0.0, 1.0)
+        check_range("camera.width", self.width, 4, 640)
+        check_range("camera.height", self.height, 4, 480)
+        check_range("camera.hfov_deg", self.hfov_deg, 10.0, 170.0)
+        check_range("camera.height_m", self.height_m, 0.05, 2.4)
+        check_range("camera.tilt_deg", self.tilt_deg, -45.0, 60.0)
+        check_range("camera.max_depth_m", self.max_depth_m, 0.5, 20.0)
+        check_range("camera.min_depth_m", self.min_depth_m, 0.0, self.max_depth_m)
+        check_range("camera.noise_std_m", self.noise_std_m, 0.0, 1.0)
 
     @property
     def focal_px(self) -> float:
@@ -54,11 +55,11 @@ class RobotConfig:
     body_length_m: float = 0.0
 
     def __post_init__(self):
-        _check("robot.radius_m", self.radius_m, 0.05, 1.0)
+        check_range("robot.radius_m", self.radius_m, 0.05, 1.0)
         if self.body_length_m != 0.0:
-            _check("robot.body_length_m", self.body_length_m, 2 * self.radius_m, 3.0)
-        _check("robot.forward_m", self.forward_m, 0.01, 1.0)
-        _check("robot.turn_deg", self.turn_deg, 1.0, 90.0)
+            check_range("robot.body_length_m", self.body_length_m, 2 * self.radius_m, 3.0)
+        check_range("robot.forward_m", self.forward_m, 0.01, 1.0)
+        check_range("robot.turn_deg", self.turn_deg, 1.0, 90.0)
 
 
 ROUTES = ("stand", "loop")
@@ -97,26 +98,26 @@ class HumanConfig:
     route_res_m: float = 0.10  # grid of the humans' route fields
 
     def __post_init__(self):
-        _check("humans.max_humans", self.max_humans, 0, 16)
-        _check("humans.min_humans", self.min_humans, 0, self.max_humans)
-        _check("humans.fixed_count", self.fixed_count, -1, self.max_humans)
-        _check("humans.radius_m", self.radius_m, 0.05, 1.0)
-        _check("humans.height_m", self.height_m, 0.5, 2.5)
-        _check("humans.step_m", self.step_m, 0.0, 1.0)
-        _check("humans.speed_lo", self.speed_lo, 0.0, 3.0)
-        _check("humans.speed_hi", self.speed_hi, self.speed_lo, 3.0)
-        _check("humans.waypoints", self.waypoints, 2, 8)
+        check_range("humans.max_humans", self.max_humans, 0, 16)
+        check_range("humans.min_humans", self.min_humans, 0, self.max_humans)
+        check_range("humans.fixed_count", self.fixed_count, -1, self.max_humans)
+        check_range("humans.radius_m", self.radius_m, 0.05, 1.0)
+        check_range("humans.height_m", self.height_m, 0.5, 2.5)
+        check_range("humans.step_m", self.step_m, 0.0, 1.0)
+        check_range("humans.speed_lo", self.speed_lo, 0.0, 3.0)
+        check_range("humans.speed_hi", self.speed_hi, self.speed_lo, 3.0)
+        check_range("humans.waypoints", self.waypoints, 2, 8)
         if self.route not in ROUTES:
             raise ValueError(f"humans.route must be one of {list(ROUTES)}; got {self.route!r}")
         if self.avoidance not in AVOIDANCE:
             raise ValueError(f"humans.avoidance must be one of {list(AVOIDANCE)}; got {self.avoidance!r}")
-        _check("humans.stand_min_steps", self.stand_min_steps, 0, 200)
-        _check("humans.stand_max_steps", self.stand_max_steps, self.stand_min_steps, 200)
-        _check("humans.turn_deg", self.turn_deg, 0.0, 180.0)
-        _check("humans.turn_tol_rad", self.turn_tol_rad, 0.0, 3.2)
-        _check("humans.area_per_human_m2", self.area_per_human_m2, 1.0, 1000.0)
-        _check("humans.on_path_prob", self.on_path_prob, 0.0, 1.0)
-        _check("humans.route_res_m", self.route_res_m, 0.05, 0.5)
+        check_range("humans.stand_min_steps", self.stand_min_steps, 0, 200)
+        check_range("humans.stand_max_steps", self.stand_max_steps, self.stand_min_steps, 200)
+        check_range("humans.turn_deg", self.turn_deg, 0.0, 180.0)
+        check_range("humans.turn_tol_rad", self.turn_tol_rad, 0.0, 3.2)
+        check_range("humans.area_per_human_m2", self.area_per_human_m2, 1.0, 1000.0)
+        check_range("humans.on_path_prob", self.on_path_prob, 0.0, 1.0)
+        check_range("humans.route_res_m", self.route_res_m, 0.05, 0.5)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,13 +137,13 @@ class SceneConfig:
             raise ValueError(f"scenario must be one of {sorted(SCENARIOS)} (or ethucy:DIR); got {self.scenario!r}")
         if (self.scenario == "ethucy") != bool(self.replay_path):
             raise ValueError("scenario ethucy needs replay_path (a track file or a folder of one), and only it")
-        _check("scene.size_m", self.size_m, 4.0, 40.0)
-        _check("scene.resolution_m", self.resolution_m, 0.02, 0.2)
-        _check("scene.wall_height_m", self.wall_height_m, 1.0, 5.0)
-        _check("scene.door_m", self.door_m, 0.6, 3.0)
-        _check("scene.furniture", self.furniture, 0, 32)
-        _check("scene.geodesic_min_m", self.geodesic_min_m, 0.0, 100.0)
-        _check("scene.geodesic_max_m", self.geodesic_max_m, self.geodesic_min_m, 100.0, lo_open=True)
+        check_range("scene.size_m", self.size_m, 4.0, 40.0)
+        check_range("scene.resolution_m", self.resolution_m, 0.02, 0.2)
+        check_range("scene.wall_height_m", self.wall_height_m, 1.0, 5.0)
+        check_range("scene.door_m", self.door_m, 0.6, 3.0)
+        check_range("scene.furniture", self.furniture, 0, 32)
+        check_range("scene.geodesic_min_m", self.geodesic_min_m, 0.0, 100.0)
+        check_range("scene.geodesic_max_m", self.geodesic_max_m, self.geodesic_min_m, 100.0, lo_open=True)
 
     @property
     def cells(self) -> int:
@@ -173,10 +174,10 @@ class EnvConfig:
     astar_forced_forward: bool = False
 
     def __post_init__(self):
-        _check("astar_tolerance_deg", self.astar_tolerance_deg, 0.0, 90.0)
-        _check("max_steps", self.max_steps, 1, 100000)
-        _check("success_m", self.success_m, 0.01, 5.0)
-        _check("psc_m", self.psc_m, 0.0, 10.0)
+        check_range("astar_tolerance_deg", self.astar_tolerance_deg, 0.0, 90.0)
+        check_range("max_steps", self.max_steps, 1, 100000)
+        check_range("success_m", self.success_m, 0.01, 5.0)
+        check_range("psc_m", self.psc_m, 0.0, 10.0)
 
 
 def scenario_config(name: str, **scene_overrides) -> SceneConfig:
@@ -191,7 +192,7 @@ def scenario_config(name: str, **scene_overrides) -> SceneConfig:
         kw.update(scene_overrides)
         return SceneConfig(scenario="ethucy", **kw)
     if name not in SCENARIOS or name == "ethucy":
-        raise ValueError(f"--scenario must be one of apartments, buildings, ethucy:DIR; got {name!r}")
+        raise ValueError(f"scene.scenario must be one of apartments, buildings, ethucy:DIR; got {name!r}")
     kw = dict(SCENARIOS[name])
     kw.update(scene_overrides)
     return SceneConfig(scenario=name, **kw)
@@ -219,7 +220,7 @@ DEFAULT_PRESET = "socialnav_map"
 def preset(name: str = DEFAULT_PRESET, scenario: str = "apartments", **env_overrides) -> EnvConfig:
     """The EnvConfig of a named benchmark preset on a scenario (``PRESETS`` lists the names)."""
     if name not in PRESETS:
-        raise ValueError(f"--preset must be one of {sorted(PRESETS)}; got {name!r}")
+        raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {name!r}")
     p = PRESETS[name]
     kw = dict(scene=scenario_config(scenario), robot=RobotConfig(**p["robot"]),
               humans=HumanConfig(**p["humans"]))

@@ -21,16 +21,16 @@ with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Fa
     from brax.envs.base import Env, State
 
 from envs.config import EnvConfig
-from envs.episode import Episode, _coarse_factor, sample_episode
+from envs.episode import Episode, coarse_factor, sample_episode
 from envs.floorplan import generate
-from envs.geometry import disk_clear, wrap_angle as _wrap
+from envs.geometry import disk_clear, wrap_angle
 from envs.humans import HumanState, init_humans, replay_humans, step_humans
 from envs.raycast import render_depth
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 from sncore.eikonal import UNREACHABLE, distance_field
 
 __all__ = ["SimState", "SocialNavEnv", "STOP", "FORWARD", "LEFT", "RIGHT"]
 
-STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
 
 
 @flax.struct.dataclass
@@ -68,14 +68,14 @@ class SocialNavEnv(Env):
             from envs import ethucy
 
             if heights is not None:
-                raise ValueError("--map cannot be combined with --scenario ethucy:DIR (the area comes from the tracks)")
+                raise ValueError("heights (a fixed map) cannot be combined with scene.scenario ethucy (the area comes from the tracks)")
             rep = ethucy.load_replay(cfg.scene.replay_path)
             heights = ethucy.open_area(cfg.scene.size_m, self.res, cfg.scene.wall_height_m)
             self.replay = (jnp.asarray(rep.xy), jnp.asarray(rep.present))
             # frames (0.4 s) per simulator step
             self.frames_per_step = ethucy.sim_step_s(cfg.humans.step_m) / ethucy.FRAME_S
-        self.fixed = None if heights is None else jnp.asarray(heights, jnp.float32)
-        self.f = _coarse_factor(cfg)
+        self.fixed_heights = None if heights is None else jnp.asarray(heights, jnp.float32)
+        self.route_factor = coarse_factor(cfg)
         self.depth_obs = True  # observe() renders the camera (False: obs has no "depth")
         self._blind = None
 
@@ -142,14 +142,14 @@ class SocialNavEnv(Env):
 
     def reset(self, rng) -> State:
         k_plan, k_ep, k_h, k_s = jax.random.split(rng, 4)
-        heights = generate(k_plan, self.cfg.scene) if self.fixed is None else self.fixed
+        heights = generate(k_plan, self.cfg.scene) if self.fixed_heights is None else self.fixed_heights
         ep = sample_episode(k_ep, heights, self.cfg, self.res)
         if self.replay is not None:
             ep = self._replay_episode(jax.random.fold_in(k_ep, 11), ep)
             hs = replay_humans(ep, 0)
         else:
             hs = init_humans(k_h, ep, self.cfg)
-        d0 = self._human_dist(ep.start[:2], hs, ep)
+        d0 = self.human_distance(ep.start[:2], hs, ep)
         sim = SimState(ep=ep, humans=hs, pose=ep.start, t=jnp.int32(0), done=jnp.bool_(False),
                        stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
                        path_m=jnp.float32(0.0), psc_steps=jnp.int32(0), min_human_m=d0,
@@ -167,7 +167,8 @@ class SocialNavEnv(Env):
                              done=new.done.astype(jnp.float32))
 
     # simulation ---------------------------------------------------------------------------
-    def _human_dist(self, xy, hs, ep):
+    def human_distance(self, xy, hs, ep):
+        """Centre distance (m) from xy [2] to the nearest present human; inf when none is present."""
         d = jnp.linalg.norm(hs.xy - xy[None, :], axis=-1)
         return jnp.min(jnp.where(ep.human_valid & hs.present, d, jnp.inf))
 
@@ -219,7 +220,7 @@ class SocialNavEnv(Env):
         k_h, k_next = jax.random.split(sim.key)
         th = sim.pose[2]
         turn = jnp.deg2rad(rc.turn_deg)
-        th_new = _wrap(th + jnp.where(action == LEFT, turn, 0.0) - jnp.where(action == RIGHT, turn, 0.0))
+        th_new = wrap_angle(th + jnp.where(action == LEFT, turn, 0.0) - jnp.where(action == RIGHT, turn, 0.0))
         fwd = action == FORWARD
         d = jnp.array([jnp.cos(th), jnp.sin(th)])
         # Like Habitat's navmesh, a step that would hit something slides along it: try the
@@ -238,8 +239,8 @@ class SocialNavEnv(Env):
         if self.replay is not None:
             hs = replay_humans(sim.ep, sim.t + 1, sim.humans)
         else:
-            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.f)
-        dmin = self._human_dist(xy, hs, sim.ep)
+            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.route_factor)
+        dmin = self.human_distance(xy, hs, sim.ep)
         collided = self.body_gap(pose, hs, sim.ep) < rc.radius_m + cfg.humans.radius_m
         d_psc = dmin
         if cfg.geodesic_metrics:  # humans behind a wall are as far as the way around it
@@ -265,7 +266,7 @@ class SocialNavEnv(Env):
         cfg = self.cfg
         hs, ep = sim.humans, sim.ep
         rel = hs.xy - sim.pose[None, :2]
-        ang = _wrap(jnp.arctan2(rel[:, 1], rel[:, 0]) - sim.pose[2])
+        ang = wrap_angle(jnp.arctan2(rel[:, 1], rel[:, 0]) - sim.pose[2])
         dist = jnp.linalg.norm(rel, axis=-1)
         in_fov = (jnp.abs(ang) <= jnp.deg2rad(cfg.camera.hfov_deg) / 2) & (dist <= cfg.camera.max_depth_m)
         # stop short of the body: the human's own radius is not an occluder

@@ -13,7 +13,7 @@ import jax.numpy as jnp
 from envs.geometry import clearance, random_cell
 from sncore.eikonal import distance_field, reachable
 
-__all__ = ["Episode", "sample_episode"]
+__all__ = ["Episode", "coarse_factor", "sample_episode"]
 
 
 @flax.struct.dataclass
@@ -33,7 +33,8 @@ class Episode:
     replay_on: jax.Array  # bool[T + 1, N] present at that step
 
 
-def _coarse_factor(cfg_env):
+def coarse_factor(cfg_env):
+    """Cells of the scene per cell of the humans' route grid (route_res_m / resolution_m, at least 1)."""
     return max(1, int(round(cfg_env.humans.route_res_m / cfg_env.scene.resolution_m)))
 
 
@@ -73,7 +74,7 @@ def sample_episode(key, heights, cfg_env, res: float):
     geodesic_m = goal_field[s[0], s[1]] * res
 
     # humans: routes on a coarse grid, biased to cross the robot's shortest path
-    f = _coarse_factor(cfg_env)
+    f = coarse_factor(cfg_env)
     src_s = jnp.zeros((H, W), bool).at[s[0], s[1]].set(True)
     start_field = distance_field(walk_r, src_s)
     on_path = (goal_field + start_field) <= goal_field[s[0], s[1]] + 1.0 / res

@@ -10,7 +10,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from envs.geometry import disk_clear, wrap_angle as _wrap
+from envs.geometry import cell_of, disk_clear, wrap_angle
 
 __all__ = ["HumanState", "init_humans", "step_humans", "replay_humans"]
 
@@ -39,13 +39,6 @@ def init_humans(key, ep, cfg_env) -> HumanState:
                       present=ep.human_valid)
 
 
-def _cell_of(xy, cell_m, shape):
-    h, w = shape
-    c = jnp.clip(jnp.round(xy[0] / cell_m).astype(jnp.int32), 0, w - 1)
-    r = jnp.clip(jnp.round(xy[1] / cell_m).astype(jnp.int32), 0, h - 1)
-    return r, c
-
-
 def _neighbours(field, r, c):
     h, w = field.shape
     dr, dc = jnp.meshgrid(jnp.arange(-1, 2), jnp.arange(-1, 2), indexing="ij")
@@ -56,7 +49,7 @@ def _neighbours(field, r, c):
 
 def _descend(field, xy, step, cell_m):
     """Move xy toward the lowest of the 3x3 coarse cells around it, by at most ``step`` m."""
-    r, c = _cell_of(xy, cell_m, field.shape)
+    r, c = cell_of(xy, cell_m, field.shape)
     rk, ck = _neighbours(field, r, c)
     target = jnp.array([ck, rk], jnp.float32) * cell_m
     d = target - xy
@@ -68,7 +61,7 @@ def _descend(field, xy, step, cell_m):
 def _path_heading(field, xy, heading, cell_m, n: int = 5):
     """Heading toward the point n coarse cells down the route (the path's direction, smoothed
     over the grid's 45-degree steps); the current heading where that point is here."""
-    r, c = _cell_of(xy, cell_m, field.shape)
+    r, c = cell_of(xy, cell_m, field.shape)
     for _ in range(n):
         r, c = _neighbours(field, r, c)
     d = jnp.array([c, r], jnp.float32) * cell_m - xy
@@ -97,7 +90,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
     moving = (hs.stand <= 0) & valid & ~hs.finished
     if hc.turn_deg > 0:
         # body yaw: turn in place toward the path while it is more than turn_tol off, then walk
-        err = _wrap(want - hs.heading)
+        err = wrap_angle(want - hs.heading)
         aligned = jnp.abs(err) <= hc.turn_tol_rad
         turn = jnp.deg2rad(hc.turn_deg)
         walk = moving & aligned
@@ -125,11 +118,11 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
         return xy, blocked.at[i].set(b)
 
     if hc.avoidance == "repel":
-        xy, blocked = _repel(hs, ep, prop, walk, valid, hc, res)
+        xy, blocked = repel_step(hs, ep, prop, walk, valid, hc, res)
     else:
         xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
     if hc.turn_deg > 0:
-        heading = jnp.where(moving, _wrap(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
+        heading = jnp.where(moving, wrap_angle(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
     else:
         mv = xy - hs.xy
         heading = jnp.where(jnp.linalg.norm(mv, axis=-1) > 1e-6, jnp.arctan2(mv[:, 1], mv[:, 0]), hs.heading)
@@ -158,7 +151,7 @@ REPEL_GAIN = 8.0  # push 8 v exp(-d^2 / REPEL_SCALE_M2) away from each
 REPEL_SCALE_M2 = 8.0
 
 
-def _repel(hs, ep, prop, walk, valid, hc, res):
+def repel_step(hs, ep, prop, walk, valid, hc, res):
     """The released benchmark's avoidance: a walking human steps, at its own speed v, along its
     path direction v u plus the sum over the humans within 2 m in front of it of a push
     8 v exp(-d^2 / 8) away from them (positions of the step's start); a step that would put the

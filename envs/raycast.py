@@ -56,9 +56,9 @@ def camera_rays(cam):
         lambda a: a.reshape(cam.height, cam.width)
 
 
-def _axis_lines(p, d, res):
+def axis_lines(p, d, res):
     """One axis of the rays [w] from p (m) with direction component d: (b, s, g, safe_d) for
-    ``_line_crossings``. The grid lines are at (c + 1/2) res, g = p / res + 1/2 in line units; the
+    ``line_crossings``. The grid lines are at (c + 1/2) res, g = p / res + 1/2 in line units; the
     first line ahead is b, then every s (ceil - 1 backwards: an origin exactly on a line is
     leaving it, so its first line back is the one before)."""
     g = p / res + 0.5
@@ -68,7 +68,7 @@ def _axis_lines(p, d, res):
     return b, s, g, safe_d
 
 
-def _line_crossings(b, s, g, safe_d, res, j):
+def line_crossings(b, s, g, safe_d, res, j):
     """Distances (m) along the rays [w] to their j-th grid line of one axis ahead (inf where
     not ahead); j float [..., K] broadcast against [w, 1]. Increasing in j."""
     t = ((b[:, None] + s[:, None] * j) - g) * res / safe_d[:, None]
@@ -78,8 +78,8 @@ def _line_crossings(b, s, g, safe_d, res, j):
 _RANK_WINDOW = 5
 
 
-def _rank(v, b, s, g, safe_d, res, n: int, right: bool):
-    """How many of the n sorted crossings ``_line_crossings(b, s, g, safe_d, res, 0..n-1)`` lie
+def crossing_rank(v, b, s, g, safe_d, res, n: int, right: bool):
+    """How many of the n sorted crossings ``line_crossings(b, s, g, safe_d, res, 0..n-1)`` lie
     below v [w, K] (or at most v when ``right``), as ``searchsorted`` counts them: the crossings
     are linear in their index, so invert that for an estimate (off by far less than one) and
     count exactly over a window of crossings around it, computed as the list computes them."""
@@ -88,12 +88,12 @@ def _rank(v, b, s, g, safe_d, res, n: int, right: bool):
     count = lo.astype(jnp.int32)
     for m in range(_RANK_WINDOW):
         j = lo + m
-        a = _line_crossings(b, s, g, safe_d, res, j)
+        a = line_crossings(b, s, g, safe_d, res, j)
         count = count + ((j < n) & ((a <= v) if right else (a < v))).astype(jnp.int32)
     return count
 
 
-def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
+def column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
     """Entry distances t[w, K] (m) and top heights top[w, K] of the cells each column ray crosses.
 
     The grid lines are at (c + 1/2) res in x and (r + 1/2) res in y; beyond the map every
@@ -103,14 +103,14 @@ def _column_cells(heights, res, origin_xy, heading_dirs, n_cross: int):
     x0, y0 = origin_xy
     dx, dy = heading_dirs[:, 0], heading_dirs[:, 1]  # [w]
     k = jnp.arange(n_cross, dtype=jnp.float32)
-    bx, sx, gx, safe_dx = _axis_lines(x0, dx, res)
-    by, sy, gy, safe_dy = _axis_lines(y0, dy, res)
-    tx = _line_crossings(bx, sx, gx, safe_dx, res, k[None, :])  # [w, K], sorted
-    ty = _line_crossings(by, sy, gy, safe_dy, res, k[None, :])
+    bx, sx, gx, safe_dx = axis_lines(x0, dx, res)
+    by, sy, gy, safe_dy = axis_lines(y0, dy, res)
+    tx = line_crossings(bx, sx, gx, safe_dx, res, k[None, :])  # [w, K], sorted
+    ty = line_crossings(by, sy, gy, safe_dy, res, k[None, :])
     # Merge the two sorted lists instead of sorting (a sort of [w, 2K] was most of the cost):
     # each entry's place is its own index plus its rank in the other list (ties: x first).
-    pos_x = k.astype(jnp.int32)[None] + _rank(tx, by, sy, gy, safe_dy, res, n_cross, False)
-    pos_y = k.astype(jnp.int32)[None] + _rank(ty, bx, sx, gx, safe_dx, res, n_cross, True)
+    pos_x = k.astype(jnp.int32)[None] + crossing_rank(tx, by, sy, gy, safe_dy, res, n_cross, False)
+    pos_y = k.astype(jnp.int32)[None] + crossing_rank(ty, bx, sx, gx, safe_dx, res, n_cross, True)
     rows = jnp.arange(tx.shape[0])[:, None]
     t = jnp.zeros((tx.shape[0], 2 * n_cross), tx.dtype).at[rows, pos_x].set(tx).at[rows, pos_y].set(ty)
     t = t[:, :n_cross]  # [w, K]
@@ -151,7 +151,7 @@ def render_depth(cam, heights, res, pose, human_xy, human_valid, human_radius, h
     reach = cam.max_depth_m / float(np.min(inv_len))
     alpha, slope, inv_len = (jnp.asarray(x, jnp.float32) for x in (alpha, slope, inv_len))  # longest horizontal run within range
     n_cross = int(math.ceil(math.sqrt(2.0) * reach / res)) + 2
-    t, top = _column_cells(heights, res, (pose[0], pose[1]), dirs, n_cross)  # [R, K]
+    t, top = column_cells(heights, res, (pose[0], pose[1]), dirs, n_cross)  # [R, K]
     h = cam.height_m
     val = jnp.where(jnp.isfinite(t), (top - h) / jnp.maximum(t, 1e-6), -jnp.inf)
     run = jax.lax.associative_scan(jnp.maximum, val, axis=1)  # cummax; XLA:CPU's reduce-window form is O(K^2)

@@ -28,7 +28,7 @@ from jax.sharding import Mesh, PartitionSpec
 
 from envs.metrics import episode_metrics
 
-__all__ = ["run_episodes", "rollout_batch", "MAX_REDRAWS"]
+__all__ = ["MAX_REDRAWS", "reset_with_redraws", "rollout_batch", "run_episodes"]
 
 MAX_REDRAWS = 8  # an episode whose sampling failed (ep.ok False) is redrawn up to this often
 
@@ -52,7 +52,7 @@ class _Carry:
     t: jax.Array  # int32 [1] steps taken by this device
 
 
-def _reset(env, key):
+def reset_with_redraws(env, key):
     """Reset with redraws: attempt 0 uses ``key`` itself, attempt a > 0 ``fold_in(key, a)``.
     One traced ``env.reset`` (inside the loop), so the program holds a single copy of it."""
     proto = jax.eval_shape(env.reset, key)
@@ -72,7 +72,8 @@ def _reset(env, key):
     return st, a
 
 
-def _hxyh(sim):
+def humans_pose(sim):
+    """The humans' (x, y, heading) [N, 3] of a simulator state (m, rad): what a recorded run keeps."""
     return jnp.concatenate([sim.humans.xy, sim.humans.heading[:, None]], -1)
 
 
@@ -95,14 +96,14 @@ def _device_program(env, policy, record: bool, n_slots: int):
     T = env.cfg.max_steps
 
     def new_slot(params, key, idx, active):
-        st, redraws = _reset(env, key)
+        st, redraws = reset_with_redraws(env, key)
         ps = policy.init(params, st.obs, st.pipeline_state)
         rec = None
         if record:
             sim = st.pipeline_state
             N = sim.humans.xy.shape[0]
             rec = {"robot": jnp.zeros((T + 1, 3), jnp.float32).at[0].set(sim.pose),
-                   "humans": jnp.zeros((T + 1, N, 3), jnp.float32).at[0].set(_hxyh(sim)),
+                   "humans": jnp.zeros((T + 1, N, 3), jnp.float32).at[0].set(humans_pose(sim)),
                    "present": jnp.zeros((T + 1, N), bool).at[0].set(sim.humans.present),
                    "actions": jnp.full((T,), -1, jnp.int32)}
         return _Slot(state=st, pstate=ps, idx=jnp.int32(idx), active=jnp.bool_(active),
@@ -117,7 +118,7 @@ def _device_program(env, policy, record: bool, n_slots: int):
         if record:
             s2 = st2.pipeline_state
             rec = {"robot": rec["robot"].at[sim.t + 1].set(s2.pose),
-                   "humans": rec["humans"].at[sim.t + 1].set(_hxyh(s2)),
+                   "humans": rec["humans"].at[sim.t + 1].set(humans_pose(s2)),
                    "present": rec["present"].at[sim.t + 1].set(s2.humans.present),
                    "actions": rec["actions"].at[sim.t].set(a)}
         return s.replace(state=st2, pstate=ps, rec=rec)
@@ -176,8 +177,10 @@ def _device_program(env, policy, record: bool, n_slots: int):
 
 
 @functools.lru_cache(maxsize=16)
-def _compiled(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int):
-    from envs.baselines import Policy
+def compiled_programs(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int):
+    """The jitted (init, segment) programs of the pool for a policy's init/act, cached so that runs
+    with equal arguments (hashable ``static_fn`` wrappers) share them."""
+    from envs.policy import Policy
 
     init, segment = _device_program(env, Policy(init_fn, act_fn), record, n_slots)
     init_d = lambda k, n, p: init(k, n[0], p)  # noqa: E731
@@ -205,7 +208,7 @@ def _layout(E: int, slots: int, devices: int | None):
 def _programs(env, policy, record, s_loc, n_dev):
     if not policy.reads_depth:
         env = env.without_depth()
-    return _compiled(env, policy.init, policy.act, record, s_loc, n_dev)
+    return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev)
 
 
 def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devices: int | None = None,

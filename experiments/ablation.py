@@ -1,8 +1,11 @@
 """``snmap ablation``: the full method and the five Table II variants on the same episodes.
 
-Writes what ``snmap evaluate`` writes (results.json, table.md, table.tex, results.md,
-episodes.csv; each variant's paired difference from the full method) plus ``ablation.png``:
-the Final Score of each variant with its 95% bootstrap interval, next to the paper's.
+``--method`` names one or more full methods (``socialnav_map``, ``socialnav_map/released``); each
+variant is paired with its own full method on the same episodes. Writes what ``snmap evaluate``
+writes, then replaces ``table.md`` / ``table.tex`` with Table II in the paper's layout (ours beside
+the paper's values, each variant's paired Final difference, its verdict: ``experiments.table2``),
+adds the report to ``results.json`` (key ``table2``) and draws ``table2.png`` (the paired
+differences against the paper's) and ``ablation.png`` (each row's Final with its interval).
 """
 
 from __future__ import annotations
@@ -10,13 +13,13 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from experiments.table2 import PAPER, ROWS
+
 FULL = "socialnav_map"
 FULL_METHODS = ("socialnav_map", "socialnav_map/released")  # the methods whose Table II variants exist
-ROWS = ["no_intermediate_goal", "no_history", "no_orientation", "no_fusion", "no_dynamic_obstacles"]
 VARIANTS = [f"{FULL}/{r}" for r in ROWS]
 # the paper's Table II (Final x100), by row
-PAPER_ROW_FINAL = {"": 61.21, "no_intermediate_goal": 59.15, "no_history": 59.82, "no_orientation": 55.94,
-                   "no_fusion": 57.73, "no_dynamic_obstacles": 56.16}
+PAPER_ROW_FINAL = {row: v[-1] for row, v in PAPER.items()}
 PAPER_FINAL = {(f"{FULL}/{r}" if r else FULL): v for r, v in PAPER_ROW_FINAL.items()}
 
 
@@ -63,34 +66,47 @@ def bar_chart(doc, path, metric: str = "Final"):
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title("Ablation (Table II), 95% bootstrap intervals", fontsize=9)
     fig.tight_layout()
-    path = pathlib.Path(path)
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp)
+    from experiments.files import write_figure
+
+    write_figure(fig, path)
     plt.close(fig)
-    tmp.replace(path)
 
 
 def run(args) -> int:
-    from experiments.evaluate import check_common, run_evaluation
+    from experiments import table2
+    from experiments.evaluate import run_evaluation
+    from experiments.files import write_json, write_text
+    from experiments.flags import check_common
     from experiments.hosts import is_main
 
-    if args.method not in FULL_METHODS:
-        raise ValueError(f"--method must be one of {list(FULL_METHODS)}; got {args.method!r}")
-    methods = methods_of(args.method)
-    args.paired_with = args.method
+    fulls = [m for m in args.method.split(",") if m]
+    bad = [m for m in fulls if m not in FULL_METHODS]
+    if bad or not fulls or len(set(fulls)) != len(fulls):
+        raise ValueError(f"--method must list full methods from {list(FULL_METHODS)}; got {args.method!r}")
+    methods = [m for full in fulls for m in methods_of(full)]
+    args.paired_with = fulls[0]
     check_common(args, methods)
     doc = run_evaluation(args, methods, label="ablation")
     if is_main():
-        bar_chart(doc, pathlib.Path(args.out) / "ablation.png")
+        out = pathlib.Path(args.out)
+        rep = table2.report((out / "episodes.csv").read_text(), fulls)
+        doc["table2"] = rep
+        write_json(out / "results.json", doc)
+        write_text(out / "table.md", table2.markdown(rep))
+        write_text(out / "table.tex", table2.latex(rep))
+        table2.figure(rep, out / "table2.png")
+        bar_chart({**doc, "methods": {m: doc["methods"][m] for m in methods_of(fulls[0])}}, out / "ablation.png")
+        print("\n" + table2.markdown(rep))
     return 0
 
 
 def add_parser(sub):
-    from experiments.evaluate import add_common
+    from experiments.flags import add_common
 
     p = sub.add_parser("ablation", help="the full method and the Table II variants on the same episodes",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--method", default=FULL, help=f"full method whose Table II variants run: {', '.join(FULL_METHODS)}")
+    p.add_argument("--method", default=FULL, help="comma-separated full methods whose Table II variants run: "
+                   f"{', '.join(FULL_METHODS)}")
     p.add_argument("--out", default="runs/ablation", help="output folder")
     add_common(p)
     p.set_defaults(func=run)

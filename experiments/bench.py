@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import platform
 import time
@@ -126,7 +125,7 @@ def bench_policy(env, batches, steps: int, seed: int = 0, ref_episodes: int = 2)
     import jax
     from jax.sharding import Mesh, PartitionSpec
 
-    from experiments.evaluate import method_registry
+    from experiments.methods import method_registry
     from experiments.reference import ReferencePolicy
     from sncore import policy as snm
 
@@ -139,7 +138,7 @@ def bench_policy(env, batches, steps: int, seed: int = 0, ref_episodes: int = 2)
     t0 = time.perf_counter()
     n_ref = 0
     for e in range(min(ref_episodes, n_rec)):
-        ref = ReferencePolicy(cfg.static, jax.tree_util.tree_map(lambda x: np.asarray(x).item(), cfg.hyper))
+        ref = ReferencePolicy(cfg.shapes, jax.tree_util.tree_map(lambda x: np.asarray(x).item(), cfg.hyper))
         ref.reset(jax.tree_util.tree_map(lambda x: x[e], first))
         for t in range(steps):
             ref.step(jax.tree_util.tree_map(lambda x: x[t, e], obs))
@@ -187,7 +186,8 @@ def bench_end_to_end(env, batches, steps: int, seed: int = 0):
 
     from envs.env import SocialNavEnv
     from envs.rollout import run_episodes
-    from experiments.evaluate import episode_keys, method_registry
+    from experiments.methods import method_registry
+    from experiments.points import episode_keys
 
     env = SocialNavEnv(dataclasses.replace(env.cfg, max_steps=steps))
     pol = method_registry()["socialnav_map"](env)
@@ -249,9 +249,9 @@ def run(args) -> int:
             print(f"| {r['size']}x{r['size']} | {r['jax_ms_per_grid']:.3f} | "
                   f"{r['skfmm_ms_per_grid']:.3f} | {r['ratio']:.3f} |")
     if args.json:
-        from experiments.evaluate import write_atomic
+        from experiments.files import write_json
 
-        write_atomic(args.json, json.dumps(doc, indent=2))
+        write_json(args.json, doc)
     return 0
 
 

@@ -15,9 +15,9 @@ import time
 
 
 def main(argv=None):
-    from experiments.cli import _use_both_cores
+    from experiments.cli import use_both_cores
 
-    _use_both_cores()
+    use_both_cores()
     p = argparse.ArgumentParser(prog="python -m experiments.calibrate")
     p.add_argument("--preset", default="socialnav_map")
     p.add_argument("--scenario", default="apartments")
@@ -31,7 +31,8 @@ def main(argv=None):
     from envs.config import preset
     from envs.env import SocialNavEnv
     from envs.metrics import aggregate
-    from experiments.evaluate import episode_keys, method_registry
+    from experiments.methods import method_registry
+    from experiments.points import episode_keys
     from envs.rollout import run_episodes
 
     base = preset(a.preset, scenario=a.scenario)

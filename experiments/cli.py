@@ -7,7 +7,7 @@ import os
 import sys
 
 
-def _use_both_cores():
+def use_both_cores():
     # Must happen before jax is imported: one XLA host device per core, so that
     # batched work can be sharded across them (about 1.8x on 2 cores).
     flag = "--xla_force_host_platform_device_count"
@@ -64,7 +64,7 @@ def _compilation_cache():
 
 
 def main(argv=None) -> int:
-    _use_both_cores()
+    use_both_cores()
     _quiet_xla()
     _compilation_cache()
     parser = build_parser()
@@ -83,7 +83,7 @@ def main(argv=None) -> int:
         print(f"\nsnmap {args.command}: interrupted", file=sys.stderr)
         return 130
     finally:
-        from experiments.evaluate import OutLock
+        from experiments.files import OutLock
 
         OutLock.release_all()
 

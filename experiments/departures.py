@@ -1,12 +1,14 @@
 """``snmap departures``: every departure of snmap's SocialNav-Map and benchmark from the released
 program, measured one at a time on the same episodes.
 
-Method rows: ``socialnav_map`` and, for each row, ``socialnav_map/released_<row>`` (that row's
-released value, everything else snmap's), paired on the same episodes; then
-``socialnav_map/released`` (every row at once). Benchmark rows: ``astar`` and ``orca_falcon`` on the
-preset as it is and with one released rule switched on (``--env``), each in ``OUT/benchmark/<row>``.
-Writes ``OUT/departures.md``: one line per row with the paired effect on SR, H-Coll and Final
-(x100, mean and 95% interval). Every run resumes from its finished points.
+Method rows: ``socialnav_map/pre_departures`` (snmap's values on every row before the departures
+were measured, pinned) and, for each row, ``socialnav_map/released_<row>`` (that row's released
+value, everything else as before), paired on the same episodes; then ``socialnav_map`` (the
+defaults chosen from them) and, with ``--whole``, ``socialnav_map/released`` (every row at once).
+Benchmark rows: ``astar`` and ``orca_falcon`` on the preset as it is and with one released rule
+switched on (``--env``), each in ``OUT/benchmark/<row>``. Writes ``OUT/departures.md``: one line
+per row with the paired effect on SR, H-Coll and Final (x100, mean and 95% interval) and the
+default chosen. Every run resumes from its finished points.
 """
 
 from __future__ import annotations
@@ -54,24 +56,51 @@ def _abs(s) -> str:
     return f"{100 * s['mean']:.2f}"
 
 
+REF = "socialnav_map/pre_departures"  # snmap's values on every row before the departures were measured
+# row -> the default chosen, and why (the rule: the paper's text where it speaks, the released code
+# where it is silent, unless the row's effect is resolved and there is a reason; where both give the
+# same results, the cheaper may stay)
+CHOICES = {
+    "window": "192 cells kept for now: the cheaper (480 cells cost about 4.5 times as much per episode); "
+              "the paper's 20 m map is the global map (36.8 m here); not measured yet",
+    "fusion": "w_base 0.1 and the first 3 points (released: the paper gives neither), alpha 0.5 (the paper's); "
+              "no effect either way",
+    "footprint": "the 0.25 m disk: the paper's text; the band's effect is unresolved",
+    "decay": "every disk 5 steps: the paper's T_decay; the one-step disks' effect is unresolved",
+    "around": "on (released; the paper names FMM only): resolved, fewer collisions and a higher SR",
+    "clearing": "released (the paper is silent; unresolved, the same cost)",
+    "marks": "released (the paper is silent): resolved, a higher SR",
+}
+
+
 def method_table(doc) -> str:
+    """The departures table: one line per row (its paired effect against ``REF``) with the choice
+    made for it, then the chosen defaults and the released method as a whole."""
     m = doc["methods"]
-    head = ("| row | paper's text | released code | snmap default | SR | H-Coll | Final |\n"
-            "|---|---|---|---|---|---|---|")
+    head = ("| row | paper's text | released code | snmap before | SR | H-Coll | Final | default chosen, and why |\n"
+            "|---|---|---|---|---|---|---|---|")
     lines = [head]
     for row, (paper, rel, ours) in METHOD_ROWS.items():
         name = f"socialnav_map/released_{row}"
-        if name not in m or "paired_vs" not in m[name]:
+        if REF not in m.get(name, {}).get("paired_vs", {}):
             continue
-        d = m[name]["paired_vs"]["socialnav_map"]
-        lines.append(f"| {row} | {paper} | {rel} | {ours} | " + " | ".join(_cell(d[k]) for k in METRICS) + " |")
-    if "socialnav_map/released" in m:
+        d = m[name]["paired_vs"][REF]
+        lines.append(f"| {row} | {paper} | {rel} | {ours} | " + " | ".join(_cell(d[k]) for k in METRICS)
+                     + f" | {CHOICES.get(row, '')} |")
+    for name, label in (("socialnav_map", "the defaults chosen (`socialnav_map`)"),
+                        ("socialnav_map/released", "every row released (`socialnav_map/released`)")):
+        if REF in m.get(name, {}).get("paired_vs", {}):
+            d = m[name]["paired_vs"][REF]
+            lines.append(f"| {label} | | | | " + " | ".join(_cell(d[k]) for k in METRICS) + " | |")
+    if REF in m:
+        full = m[REF]
+        lines.append(f"\nPaired differences (x100, 95% normal interval) from `{REF}` (snmap before the "
+                     f"departures were measured) on the same {doc['episodes']} x {len(doc['seeds'])} episodes "
+                     f"(SR {_abs(full['SR'])}, H-Coll {_abs(full['H_Coll'])}, Final {_abs(full['Final'])}).")
+    if "socialnav_map" in m.get("socialnav_map/released", {}).get("paired_vs", {}):
         d = m["socialnav_map/released"]["paired_vs"]["socialnav_map"]
-        lines.append("| all (socialnav_map/released) | | | | " + " | ".join(_cell(d[k]) for k in METRICS) + " |")
-    full = m["socialnav_map"]
-    lines.append(f"\nPaired differences (x100, 95% normal interval) from `socialnav_map` on the same "
-                 f"{doc['episodes']} x {len(doc['seeds'])} episodes (SR {_abs(full['SR'])}, H-Coll "
-                 f"{_abs(full['H_Coll'])}, Final {_abs(full['Final'])}).")
+        lines.append("\nThe released method against the defaults chosen (`socialnav_map/released` - `socialnav_map`): "
+                     + ", ".join(f"{k.replace('_', '-')} {_cell(d[k])}" for k in METRICS) + ".")
     return "\n".join(lines)
 
 
@@ -125,54 +154,61 @@ def finished_doc(args, methods):
     import numpy as np
 
     from experiments import stats
-    from experiments.evaluate import build_env, fingerprint, load_point
+    from experiments.flags import build_env
+    from experiments.points import fingerprint, load_point, method_digest, point_path
     from sncore.config import parse_set
 
     env = build_env(args)
-    fp = fingerprint(env, args.episodes, parse_set(args.set))
+    hyper = parse_set(args.set)
+    fp = fingerprint(env, args.episodes, hyper)
     seeds = [args.seed + k for k in range(args.seeds)]
     per = {}
     for m in methods:
         parts = []
         for s in seeds:
-            f = pathlib.Path(args.out) / "points" / f"{m.replace('/', '_')}-seed{s}-{fp}.npz"
+            f = point_path(pathlib.Path(args.out) / "points", m, s, fp + method_digest(env, m, hyper))
             parts.append(load_point(f, args.episodes) if f.exists() else None)
         if all(p is not None for p in parts):
             per[m] = {k: np.concatenate([p["metrics"][k] for p in parts]) for k in stats.METRICS}
     seed_of = np.repeat(seeds, args.episodes)
     doc = {"episodes": args.episodes, "seeds": seeds, "methods": {}}
-    ref = methods[0]
     for m, v in per.items():
         doc["methods"][m] = {k: stats.summarise(v[k], seed_of) for k in stats.METRICS}
-        if m != ref and ref in per:
-            doc["methods"][m]["paired_vs"] = {ref: {k: stats.paired(v[k], per[ref][k], seed_of) for k in stats.METRICS}}
+        refs = [r for r in (REF, "socialnav_map") if r in per and r != m
+                and (r == REF or m == "socialnav_map/released")]
+        if refs:
+            doc["methods"][m]["paired_vs"] = {r: {k: stats.paired(v[k], per[r][k], seed_of) for k in stats.METRICS}
+                                              for r in refs}
     return doc
 
 
 def run(args) -> int:
-    from experiments.evaluate import check_common, run_evaluation, write_atomic
+    from experiments.evaluate import run_evaluation
+    from experiments.files import write_text
+    from experiments.flags import check_common
     from experiments.hosts import is_main
     from sncore.policy import DEPARTURES
 
     out = pathlib.Path(args.out)
     if args.part in ("method", "all"):
-        methods = ["socialnav_map"] + [f"socialnav_map/released_{k}" for k in DEPARTURES]
+        rows = [r for r in args.rows.split(",") if r] if args.rows else list(DEPARTURES)
+        bad = [r for r in rows if r not in DEPARTURES]
+        if bad or not rows:
+            raise ValueError(f"--rows must list rows from {list(DEPARTURES)}; got {args.rows!r}")
+        methods = [REF] + [f"socialnav_map/released_{k}" for k in rows] + ["socialnav_map"]
         if args.whole:
             methods.append("socialnav_map/released")
-        if args.table_only:
-            doc = finished_doc(args, methods)
-            if "socialnav_map" in doc["methods"]:
-                write_atomic(out / "departures.md", method_table(doc) + "\n")
-                print(method_table(doc))
-        else:
+        if not args.table_only:
             a = copy.copy(args)
-            a.paired_with = "socialnav_map"
+            a.paired_with = REF
             check_common(a, methods)
-            doc = run_evaluation(a, methods, label="departures")
-            if is_main():
-                write_atomic(out / "departures.md", method_table(doc) + "\n")
+            run_evaluation(a, methods, label="departures")
+        doc = finished_doc(args, methods)  # from the points: the same table whether run or read
+        if REF in doc["methods"] and is_main():
+            write_text(out / "departures.md", method_table(doc) + "\n")
+            print(method_table(doc))
     if args.part in ("benchmark", "all") and args.table_only:
-        write_atomic(out / "benchmark.md", bench_table(out) + "\n")
+        write_text(out / "benchmark.md", bench_table(out) + "\n")
         print(bench_table(out))
     elif args.part in ("benchmark", "all"):
         for row, envs in [("default", []), *((r, v[2]) for r, v in BENCH_ROWS.items()), ("released", BENCH_ALL)]:
@@ -183,16 +219,18 @@ def run(args) -> int:
             check_common(a, BENCH_METHODS)
             run_evaluation(a, BENCH_METHODS, label=f"benchmark departure {row}")
         if is_main():
-            write_atomic(out / "benchmark.md", bench_table(out) + "\n")
+            write_text(out / "benchmark.md", bench_table(out) + "\n")
     return 0
 
 
 def add_parser(sub):
-    from experiments.evaluate import add_common
+    from experiments.flags import add_common
 
     p = sub.add_parser("departures", help="snmap's departures from the released method and benchmark, one at a time",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--part", choices=["method", "benchmark", "all"], default="all", help="which rows to run")
+    p.add_argument("--rows", default=None, help="comma-separated method rows to run (default: all): "
+                   "window, fusion, footprint, decay, around, clearing, marks")
     p.add_argument("--whole", action="store_true", help="also run socialnav_map/released (every method row at once)")
     p.add_argument("--table-only", action="store_true", help="write the tables from what has finished; run nothing")
     p.add_argument("--out", default="runs/departures", help="output folder (rerun with the same arguments to resume)")

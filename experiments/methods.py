@@ -1,12 +1,37 @@
-"""The method registry: every name ``snmap`` accepts for ``--methods``, and how to build it.
+"""The methods layer: every name ``snmap`` accepts for ``--methods``, and how to build it.
 
-Baselines come from ``envs.baselines.REGISTRY``; SocialNav-Map and its variants
-(``sncore.policy.VARIANTS``) are adapted here, above both layers.
+One registry (``METHODS``): the baselines (``envs.baselines``, each module's factory) and
+SocialNav-Map with its variants (``sncore.policy.VARIANTS``, adapted here to the policy protocol of
+``envs.policy``: this module sits above both the method and the simulator). ``method_registry``
+turns it into {name: factory(env, hyper=None) -> Policy}.
 """
 
 from __future__ import annotations
 
-__all__ = ["PPO_METHODS", "method_registry", "parse_params", "socialnav_map"]
+import importlib
+
+__all__ = ["BASELINES", "METHODS", "PPO_METHODS", "method_hyper", "method_registry", "parse_params",
+           "policy_config", "socialnav_map"]
+
+# baseline name -> "module:factory" under envs.baselines (factory(env, **kw) -> Policy)
+BASELINES = {
+    "astar": "astar:make",
+    "orca": "orca:make",
+    "orca_falcon": "orca_falcon:make",
+    "ppo": "ppo:make",
+    "ppo_proximity": "ppo:make_proximity",
+}
+PPO_METHODS = ("ppo", "ppo_proximity")
+
+
+def _snm_names():
+    from sncore.policy import VARIANTS
+
+    return list(VARIANTS)
+
+
+# every method: name -> "baseline" or "socialnav_map" (the family its factory comes from)
+METHODS = {**{n: "baseline" for n in BASELINES}, **{n: "socialnav_map" for n in _snm_names()}}
 
 
 def method_hyper(variant: str, hyper=None):
@@ -30,12 +55,26 @@ def method_hyper(variant: str, hyper=None):
     return snm.variant_hyper(variant, over)
 
 
-def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):
-    """SocialNav-Map (``sncore.policy``) as a simulator policy; params = its SNMConfig."""
-    from envs.baselines import Policy, static_fn
+def policy_config(env, variant: str = "socialnav_map"):
+    """SocialNav-Map's static configuration (map, window, rings) for ``env`` and ``variant``;
+    refuses a scene larger than the policy's map in one line."""
     from sncore import policy as snm
+    from sncore.config import PolicyConfig
 
-    cfg = snm.make_config(static, method_hyper(variant, hyper), variant)
+    return PolicyConfig.for_env(env.cfg, **snm.variant_shapes(variant))
+
+
+def socialnav_map(shapes, hyper=None, variant: str = "socialnav_map"):
+    """SocialNav-Map (``sncore.policy``) as a simulator policy; params = its SNMConfig. Its
+    ``explain`` returns the drawables of ``envs.policy.DRAWABLES``."""
+    import jax
+    import jax.numpy as jnp
+
+    from envs.policy import Policy, static_fn
+    from sncore import policy as snm
+    from sncore.coords import map_to_world
+
+    cfg = snm.make_config(shapes, method_hyper(variant, hyper), variant)
 
     def init(params, obs, sim):
         return snm.init(params, obs)
@@ -44,17 +83,26 @@ def socialnav_map(static, hyper=None, variant: str = "socialnav_map"):
         pstate, action, _ = snm.act(params, pstate, obs)
         return pstate, action
 
-    return Policy(static_fn(init), static_fn(act), cfg)
+    def explain(params, pstate, obs, sim):
+        pstate, action, info = snm.act(params, pstate, obs)
+        c = params.shapes
+        W = c.window_cells
+        r0, c0 = info["window_origin"][0], info["window_origin"][1]
+        win = lambda a: jax.lax.dynamic_slice(a, (r0, c0), (W, W))  # noqa: E731
+        off = jnp.stack([c0, r0]).astype(jnp.float32)
+        to_world = lambda cells: map_to_world(cells.astype(jnp.float32) + off, pstate.start, c)  # noqa: E731
+        # remaining life of each dynamic cell: 1 for a disk stamped this step, down to 1 / (T + 1)
+        life = jnp.clip(win(pstate.expire) - (pstate.t - 1) + 1, 0, None) / (params.hyper.t_decay + 1.0)
+        jj, ii = jnp.meshgrid(jnp.arange(W), jnp.arange(W))
+        return pstate, action, {
+            "path": to_world(info["path"]), "short_term_goal": to_world(info["stg"]),
+            "goal": to_world(info["goal_window"]),
+            "predictions": {"history": info["pred_history"], "orientation": info["pred_orientation"],
+                            "fused": info["pred_fused"]},
+            "map_obstacles": win(pstate.static_map) | win(pstate.marks), "map_dynamic": life,
+            "map_field": info["field"], "map_cells_xy": to_world(jnp.stack([jj, ii], -1))}
 
-
-def _policy_static(env, variant: str = "socialnav_map"):
-    from sncore import policy as snm
-    from sncore.config import PolicyConfig
-
-    return PolicyConfig.for_env(env.cfg, **snm.variant_static(variant))
-
-
-PPO_METHODS = ("ppo", "ppo_proximity")
+    return Policy(static_fn(init), static_fn(act), cfg, explain=static_fn(explain))
 
 
 def parse_params(values, methods) -> dict:
@@ -74,18 +122,24 @@ def parse_params(values, methods) -> dict:
     return out
 
 
+def _baseline_factory(name: str, path=None):
+    module, _, factory = BASELINES[name].partition(":")
+
+    def build(env, hyper=None):  # imported on use: ppo pulls in brax
+        make = getattr(importlib.import_module(f"envs.baselines.{module}"), factory)
+        return make(env, **({"path": path} if path else {}))
+
+    return build
+
+
 def method_registry(params: dict | None = None):
-    """Name -> factory(env, hyper=None) -> Policy. ``params``: {PPO method: params folder}
-    (default: the shipped params)."""
-    from envs import baselines
-    from sncore.policy import VARIANTS
-
+    """Name -> factory(env, hyper=None) -> Policy for every name in ``METHODS``. ``params``:
+    {PPO method: params folder} (default: the shipped params)."""
     params = params or {}
-
-    def baseline(n):
-        return lambda env, hyper=None: baselines.make(n, env, **({"path": params[n]} if n in params else {}))
-
-    reg = {name: baseline(name) for name in baselines.REGISTRY}
-    for name in VARIANTS:
-        reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(_policy_static(env, v), hyper, v))(name)
+    reg = {}
+    for name, family in METHODS.items():
+        if family == "baseline":
+            reg[name] = _baseline_factory(name, params.get(name))
+        else:
+            reg[name] = (lambda v: lambda env, hyper=None: socialnav_map(policy_config(env, v), hyper, v))(name)
     return reg

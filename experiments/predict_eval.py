@@ -14,14 +14,14 @@ weighted equally, scored on the held-out one.
 from __future__ import annotations
 
 import functools
-import json
 import math
 
 import numpy as np
 
 from envs import ethucy
+from envs.config import preset
 
-HUMAN_STEP_M = 0.0833  # the presets' human step (m per simulator step), HumanConfig.step_m
+HUMAN_STEP_M = preset("socialnav_map").humans.step_m  # the default preset's human step (m per simulator step)
 SIM_STEP_S = ethucy.sim_step_s(HUMAN_STEP_M)  # at ethucy.NOMINAL_WALK_MPS
 ALPHA_GRID = tuple(round(0.1 * i, 1) for i in range(11))
 FIT_STEPS = 400
@@ -283,7 +283,7 @@ def run(args):
         raise ValueError(f"--pred must be in [1, 100]; got {args.pred}")
     if not 1 <= args.fit_steps <= 100_000:
         raise ValueError(f"--fit-steps must be in [1, 100000]; got {args.fit_steps}")
-    from experiments.evaluate import write_atomic
+    from experiments.files import write_json
     from experiments.progress import Progress
 
     scenes = load(args.data, args.obs, args.pred)
@@ -302,5 +302,5 @@ def run(args):
         print("\nvelocity predictor fitted on every scene, as policy settings: "
               + " ".join(f"--set {k}={v:.4g}" for k, v in s.items()) + " --set velocity_predictor=true")
     if args.json:
-        write_atomic(args.json, json.dumps(result, indent=2) + "\n")
+        write_json(args.json, result)
     return 0

@@ -38,6 +38,11 @@ class Progress:
         if self._bar is not None and n:
             self._bar.update(n)
 
+    def note(self, text: str):
+        """Show ``text`` after the bar (e.g. the latest evaluation's numbers)."""
+        if self._bar is not None:
+            self._bar.set_postfix_str(text)
+
     def __exit__(self, *exc):
         if self._bar is not None:
             self._bar.close()

@@ -4,7 +4,10 @@ Written the way the original code is structured (one episode, Python objects, sk
 marching, skimage morphology), as an independent reference for ``sncore.policy`` and as the
 baseline the performance work measures against. It implements the same policy as
 ``sncore.policy`` (including this project's fixes: rotation by the start heading, the
-separate dynamic layer, goal snapping, no-path recovery), with its own code.
+separate dynamic layer, goal snapping, no-path recovery) and the released program's around cost,
+clearing rule, collision marks and fusion over the first points, with its own code. Not here (each
+tested on hand-built cases instead): the released band footprint and one-step predictions, a window
+kept between re-centrings, the velocity predictor; asking for them is refused.
 """
 
 from __future__ import annotations
@@ -15,32 +18,36 @@ import numpy as np
 import skfmm
 from skimage.morphology import dilation, disk
 
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 from sncore.config import Hyper, PolicyConfig
 
 UNREACHABLE = 1.0e6
-STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
 
 
 class ReferencePolicy:
     def __init__(self, cfg: PolicyConfig, hyper: Hyper | None = None, fmm_order: int = 2):
-        self.c = cfg
-        self.h = Hyper() if hyper is None else hyper
+        self.cfg = cfg
+        self.hyper = Hyper() if hyper is None else hyper
         self.order = fmm_order
+        h = self.hyper
+        if bool(h.band_footprint) or float(h.pred_decay) != -1.0 or bool(h.velocity_predictor) or cfg.recentre_every != 1:
+            raise NotImplementedError("the reference implements neither band_footprint, pred_decay, "
+                                      "velocity_predictor nor recentre_every > 1")
 
     # --- frames -------------------------------------------------------------------------
     def to_map(self, xy):
         xy = np.asarray(xy, np.float64)
         d = xy - self.start[:2]
         c, s = math.cos(self.start[2]), math.sin(self.start[2])
-        half = self.c.map_cells // 2
+        half = self.cfg.map_cells // 2
         mx = c * d[..., 0] + s * d[..., 1]
         my = -s * d[..., 0] + c * d[..., 1]
-        return np.stack([mx / self.c.resolution_m + half, my / self.c.resolution_m + half], -1)
+        return np.stack([mx / self.cfg.resolution_m + half, my / self.cfg.resolution_m + half], -1)
 
     def reset(self, obs):
-        M = self.c.map_cells
+        M = self.cfg.map_cells
         self.start = np.asarray(obs["pose"], np.float64)
-        self.static = np.zeros((M, M), bool)
+        self.static_map = np.zeros((M, M), bool)
         self.expire = np.full((M, M), -1, np.int64)
         self.marks = np.zeros((M, M), bool)
         n_h = len(obs["humans_xy"])
@@ -52,7 +59,7 @@ class ReferencePolicy:
 
     # --- stages -----------------------------------------------------------------------------
     def project(self, depth, pose):
-        c = self.c
+        c = self.cfg
         f = c.focal_px
         cx, cy = (c.cam_width - 1) / 2, (c.cam_height - 1) / 2
         tau = math.radians(c.cam_tilt_deg)
@@ -75,10 +82,14 @@ class ReferencePolicy:
         fl = inside & (up < c.z_min_m)
         obst[cells[ob][:, 1], cells[ob][:, 0]] = True
         floor[cells[fl][:, 1], cells[fl][:, 0]] = True
-        self.static = (self.static | obst) & ~(floor & ~obst)
+        if bool(self.hyper.released_clearing):  # cells hit at all, no obstacle hit in their 3 x 3
+            clear = (floor | obst) & ~dilation(obst, np.ones((3, 3), bool)).astype(bool)
+        else:  # cells seen as floor only
+            clear = floor & ~obst
+        self.static_map = (self.static_map | obst) & ~clear
 
     def predict(self, i, xy, heading):
-        c, h = self.c, self.h
+        c, h = self.cfg, self.hyper
         K, n = c.horizon, c.history
         hist = self.history[i][-n:]
         k = np.arange(1, K + 1)
@@ -100,10 +111,10 @@ class ReferencePolicy:
         return hist_pred, ok, orient
 
     def stamp(self, centre_cells, radius_cells):
-        M = self.c.map_cells
+        M = self.cfg.map_cells
         r0, c0 = int(round(centre_cells[1])), int(round(centre_cells[0]))
-        R = self.c.max_disk_cells
-        until = self.t + int(round(float(self.h.t_decay)))
+        R = self.cfg.max_disk_cells
+        until = self.t + int(round(float(self.hyper.t_decay)))
         for dr in range(-R, R + 1):
             for dc in range(-R, R + 1):
                 if dr * dr + dc * dc > R * R or math.hypot(dr, dc) > radius_cells:
@@ -118,6 +129,22 @@ class ReferencePolicy:
             return np.full(free.shape, UNREACHABLE)
         d = skfmm.distance(phi, dx=1.0, order=self.order)
         return np.ma.filled(d.astype(np.float64), UNREACHABLE)
+
+    @staticmethod
+    def around(free, half: int = 4):
+        """The released "around" cost: in the band of traversable cells within a 9 x 9 square of a
+        blocked cell, max(d over the band) - d, d the distance (cells) to the nearest blocked cell
+        of the square; 0 elsewhere. A loop over the square's offsets."""
+        H, W = free.shape
+        blocked = np.pad(~free, half)
+        d = np.full((H, W), np.inf)
+        for dy in range(-half, half + 1):
+            for dx in range(-half, half + 1):
+                if (dy, dx) != (0, 0):
+                    hit = blocked[half + dy:half + dy + H, half + dx:half + dx + W]
+                    d = np.where(hit, np.minimum(d, math.hypot(dy, dx)), d)
+        band = free & np.isfinite(d)
+        return np.where(band, (d[band].max() if band.any() else 0.0) - d, 0.0)
 
     @staticmethod
     def ring(inner, outer):
@@ -135,7 +162,7 @@ class ReferencePolicy:
         ar, ac = int(round(agent[1])), int(round(agent[0]))
         here = field[min(max(ar, 0), H - 1), min(max(ac, 0), W - 1)]
         best, best_v = None, np.inf
-        for dy, dx, d in self.ring(self.c.ring_inner_cells, self.c.ring_outer_cells):
+        for dy, dx, d in self.ring(self.cfg.ring_inner_cells, self.cfg.ring_outer_cells):
             r, cc = ar + dy, ac + dx
             if not (0 <= r < H and 0 <= cc < W):
                 continue
@@ -149,7 +176,7 @@ class ReferencePolicy:
 
     # --- one step -------------------------------------------------------------------------------
     def step(self, obs):
-        c, h = self.c, self.h
+        c, h = self.cfg, self.hyper
         res, Wn = c.resolution_m, c.window_cells
         pose = np.asarray(obs["pose"], np.float64)
         self.project(obs["depth"], pose)
@@ -158,10 +185,11 @@ class ReferencePolicy:
         goal = self.to_map(np.asarray(obs["goal"]))
         if obs["blocked"]:
             self.stuck += 1
-            width = min(self.stuck, 4)
+            released = bool(h.released_marks)
+            width = min(max(self.stuck - 1, 0), 2) if released else min(self.stuck, 4)
             d = np.array([math.cos(heading), math.sin(heading)])
             nrm = np.array([-d[1], d[0]])
-            for a in (0.20, 0.225, 0.25):
+            for a in ((0.20, 0.25) if released else (0.20, 0.225, 0.25)):
                 for lat in range(-width, width + 1):
                     p = np.round(agent + a / res * d + lat * nrm).astype(int)
                     if 0 <= p[0] < c.map_cells and 0 <= p[1] < c.map_cells:
@@ -186,7 +214,8 @@ class ReferencePolicy:
                 pts = []
                 if bool(h.fusion):
                     if use_h and use_o:
-                        wh = float(h.w_base) * float(h.alpha) ** np.arange(1, c.horizon + 1)
+                        k = np.arange(1, c.horizon + 1)
+                        wh = np.where(k <= float(h.fusion_points), float(h.w_base) * float(h.alpha) ** k, 0.0)
                         pts.append(wh[:, None] * hist + (1 - wh[:, None]) * orient)
                     elif use_h:
                         pts.append(hist)
@@ -206,7 +235,7 @@ class ReferencePolicy:
         r0 = min(max(int(round(agent[1])) - Wn // 2, 0), hi)
         c0 = min(max(int(round(agent[0])) - Wn // 2, 0), hi)
         sl = (slice(r0, r0 + Wn), slice(c0, c0 + Wn))
-        obstacles = self.static[sl] | (self.expire[sl] >= self.t) | self.marks[sl]
+        obstacles = self.static_map[sl] | (self.expire[sl] >= self.t) | self.marks[sl]
         a_l = agent - [c0, r0]
         g_l = goal - [c0, r0]
         inside = np.all((g_l >= 0) & (g_l <= Wn - 1))
@@ -228,13 +257,14 @@ class ReferencePolicy:
         gd = float(h.goal_dilation)
         dmin = dg[free].min() if free.any() else np.inf
         source = free & (dg <= max(gd, dmin + gd))
-        field = self.fmm(free, source)
+        around = float(h.around_cost) * self.around(free) if float(h.around_cost) > 0 else 0.0
+        field = self.fmm(free, source) + around
         stg, ok = self.stg(field, a_l)
         if not ok:  # goal cut off: the reachable cells nearest it
             seed = (yy == round(a_l[1])) & (xx == round(a_l[0]))
             reach = self.fmm(free, seed) < 0.5 * UNREACHABLE
             dmin = dg[reach].min() if reach.any() else np.inf
-            field = self.fmm(free, reach & (dg <= dmin + gd))
+            field = self.fmm(free, reach & (dg <= dmin + gd)) + around
             stg, ok = self.stg(field, a_l)
         dist_goal = float(np.linalg.norm(np.asarray(obs["goal"]) - pose[:2]))
         near = dist_goal <= 2 * c.ring_outer_cells * res

@@ -10,6 +10,7 @@ dynamic layer, the Eikonal field). The last frame shows the episode's metrics.
 from __future__ import annotations
 
 import argparse
+import io
 import pathlib
 import shutil
 
@@ -17,25 +18,23 @@ import numpy as np
 
 
 def record_episode(env, method: str, key, hyper=None, params=None):
-    """Step one episode in Python (jitted stages) and keep what the frames need."""
+    """Step one episode in Python (jitted stages) and keep what the frames need: the true scene
+    every step, and the method's drawable internals when its policy has ``explain``
+    (``envs.policy.DRAWABLES``)."""
     import jax
 
-    from envs.rollout import _reset
-    from experiments.evaluate import method_registry
-    from sncore import policy as snm
-    from sncore.coords import map_to_world
+    from envs.rollout import reset_with_redraws
+    from experiments.methods import method_registry
 
     pol = method_registry(params)[method](env, hyper)
-    snm_cfg = pol.params if method.startswith("socialnav_map") else None
-    st, _ = jax.jit(lambda k: _reset(env, k))(key)
+    st, _ = jax.jit(lambda k: reset_with_redraws(env, k))(key)
     step = jax.jit(env.step)
     frames = []
-    if snm_cfg is not None:
-        act = jax.jit(lambda p, o: snm.act(snm_cfg, p, o))
-        ps = jax.jit(lambda o: snm.init(snm_cfg, o))(st.obs)
+    if pol.explain is not None:
+        act = jax.jit(lambda p, s: pol.explain(pol.params, p, s.obs, s.pipeline_state))
     else:
-        act = jax.jit(lambda p, s: pol.act(pol.params, p, s.obs, s.pipeline_state))
-        ps = jax.jit(lambda s: pol.init(pol.params, s.obs, s.pipeline_state))(st)
+        act = jax.jit(lambda p, s: pol.act(pol.params, p, s.obs, s.pipeline_state) + ({},))
+    ps = jax.jit(lambda s: pol.init(pol.params, s.obs, s.pipeline_state))(st)
     hist = []
     while True:
         sim = st.pipeline_state
@@ -47,27 +46,13 @@ def record_episode(env, method: str, key, hyper=None, params=None):
                 fr.update({k: v for k, v in frames[-1].items() if k not in fr})
             frames.append(fr)
             break
-        if snm_cfg is not None:
-            ps, a, info = act(ps, st.obs)
-            c = snm_cfg.static
-            r0, c0 = (int(v) for v in np.asarray(info["window_origin"]))
-            W = c.window_cells
-            to_world = lambda cells: np.asarray(map_to_world(jax.numpy.asarray(cells, jax.numpy.float32), ps.start, c))  # noqa: E731
-            off = np.array([c0, r0], np.float32)
-            ages = np.asarray(ps.expire)[r0:r0 + W, c0:c0 + W] - (int(ps.t) - 1)
-            life = np.clip(ages + 1, 0, None) / (float(snm_cfg.hyper.t_decay) + 1.0)
-            ys, xs = np.nonzero(life > 0)
-            fr.update(window=(r0, c0), obstacles=np.asarray(info["obstacles"]), field=np.asarray(info["field"]),
-                      life=life, dyn_world=to_world(np.stack([xs, ys], -1).astype(np.float32) + off),
-                      dyn_life=life[ys, xs],
-                      path=to_world(np.asarray(info["path"]) + off), stg=to_world(np.asarray(info["stg"]) + off),
-                      goal_w=to_world(np.asarray(info["goal_window"]) + off),
-                      pred=[np.asarray(info[k]) for k in ("pred_history", "pred_orientation", "pred_fused")],
-                      static=np.asarray(ps.static)[r0:r0 + W, c0:c0 + W] | np.asarray(ps.marks)[r0:r0 + W, c0:c0 + W],
-                      history=np.array(hist[-10:]))
-        else:
-            ps, a = act(ps, st)
-        fr["action"] = int(a)
+        ps, a, drawn = act(ps, st)
+        drawn = jax.tree_util.tree_map(np.asarray, drawn)
+        if "map_dynamic" in drawn:  # the dynamic cells as world points, for the scene panel
+            live = drawn["map_dynamic"] > 0
+            drawn["dynamic_xy"], drawn["dynamic_life"] = drawn["map_cells_xy"][live], drawn["map_dynamic"][live]
+            del drawn["map_cells_xy"]
+        fr.update(drawn, history=np.array(hist[-10:]), action=int(a))
         frames.append(fr)
         st = step(st, a)
     sim = st.pipeline_state
@@ -91,7 +76,7 @@ def draw_frame(rec, i: int, final: bool = False):
     fr = rec["frames"][i]
     res = rec["res"]
     Hm, Wm = rec["heights"].shape
-    has_map = "obstacles" in fr
+    has_map = "map_field" in fr
     fig, axes = plt.subplots(1, 2 if has_map else 1, figsize=(10 if has_map else 5.5, 5), dpi=80)
     ax = axes[0] if has_map else axes
     ext = (-res / 2, (Wm - .5) * res, -res / 2, (Hm - .5) * res)
@@ -104,20 +89,22 @@ def draw_frame(rec, i: int, final: bool = False):
     ax.plot(*rec["goal"], "*", color="tab:green", ms=14, label="goal")
     if has_map:
         # dynamic obstacles in the window, fading with age, drawn in world coordinates
-        w = fr["dyn_world"]
+        w = fr.get("dynamic_xy", np.zeros((0, 2)))
         if len(w):
-            ax.scatter(w[:, 0], w[:, 1], s=2, c=np.clip(fr["dyn_life"], 0, 1), cmap="Oranges", vmin=0, vmax=1,
+            ax.scatter(w[:, 0], w[:, 1], s=2, c=np.clip(fr["dynamic_life"], 0, 1), cmap="Oranges", vmin=0, vmax=1,
                        marker="s", linewidths=0)
         for j in np.nonzero(fr["valid"])[0]:
             h = fr["history"][:, j]
             ax.plot(h[:, 0], h[:, 1], ".", color="tab:red", ms=2)
-        for pred, col, lab in zip(fr["pred"], ("tab:purple", "tab:olive", "tab:orange"),
-                                  ("history", "orientation", "fused")):
+        for (lab, pred), col in zip(fr.get("predictions", {}).items(), ("tab:purple", "tab:olive", "tab:orange", "tab:pink")):
             for j in np.nonzero(fr["valid"])[0]:
                 ax.plot(pred[j, :, 0], pred[j, :, 1], "-", color=col, lw=1, label=lab if j == np.nonzero(fr["valid"])[0][0] else None)
-        ax.plot(fr["path"][:, 0], fr["path"][:, 1], "-", color="tab:cyan", lw=1.5, label="plan")
-        ax.plot(*fr["stg"], "o", color="tab:cyan", ms=5)
-        ax.plot(*fr["goal_w"], "x", color="tab:green", ms=9, mew=2, label="(intermediate) goal")
+        if "path" in fr:
+            ax.plot(fr["path"][:, 0], fr["path"][:, 1], "-", color="tab:cyan", lw=1.5, label="plan")
+        if "short_term_goal" in fr:
+            ax.plot(*fr["short_term_goal"], "o", color="tab:cyan", ms=5)
+        if "goal" in fr:
+            ax.plot(*fr["goal"], "x", color="tab:green", ms=9, mew=2, label="(intermediate) goal")
     for j in np.nonzero(fr["valid"])[0]:
         ax.add_patch(plt.Circle(tuple(fr["humans"][j]), rec["human_r"], color="tab:red", alpha=0.6))
     ax.set_xlim(0, Wm * res)
@@ -132,10 +119,12 @@ def draw_frame(rec, i: int, final: bool = False):
     ins.set_yticks([])
     if has_map:
         ax2 = axes[1]
-        fld = np.where(fr["field"] < 5e5, fr["field"], np.nan)
+        fld = np.where(fr["map_field"] < 5e5, fr["map_field"], np.nan)
         ax2.imshow(fld, origin="lower", cmap="Blues_r", alpha=0.6)
-        ax2.imshow(np.ma.masked_equal(fr["static"].astype(float), 0), origin="lower", cmap="Greys", vmin=0, vmax=1)
-        dyn = np.ma.masked_less_equal(fr["life"], 0)
+        if "map_obstacles" in fr:
+            ax2.imshow(np.ma.masked_equal(fr["map_obstacles"].astype(float), 0), origin="lower", cmap="Greys",
+                       vmin=0, vmax=1)
+        dyn = np.ma.masked_less_equal(fr.get("map_dynamic", np.zeros_like(fld)), 0)
         ax2.imshow(dyn, origin="lower", cmap="Oranges", vmin=0, vmax=1, alpha=0.8)
         ax2.set_title("the robot's map (planning window): depth obstacles, dynamic layer, field", fontsize=8)
         ax2.set_xticks([])
@@ -156,38 +145,44 @@ def write_movie(rec, path, fps: int = 8, every: int = 1):
     """GIF (Pillow) or MP4 (ffmpeg, when installed) with a last frame holding the metrics."""
     from PIL import Image
 
+    from experiments.files import write_bytes, write_with
+
     path = pathlib.Path(path)
     n = len(rec["frames"])
     idx = list(range(0, n - 1, every)) + [n - 1]
     imgs = [draw_frame(rec, i) for i in idx] + [draw_frame(rec, n - 1, final=True)]
-    tmp = path.with_name(path.stem + ".tmp" + path.suffix)
     if path.suffix.lower() == ".mp4":
         if shutil.which("ffmpeg") is None:
             raise ValueError("--out: .mp4 needs ffmpeg on the PATH; use a .gif name")
         import subprocess
 
-        h, w = imgs[0].shape[:2]
-        proc = subprocess.Popen(["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
-                                 "-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-pix_fmt", "yuv420p",
-                                 "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", str(tmp)], stdin=subprocess.PIPE)
-        for im in imgs:
-            proc.stdin.write(im.tobytes())
-        proc.stdin.close()
-        if proc.wait() != 0:
-            raise ValueError("--out: ffmpeg failed to write the movie")
+        def ffmpeg(tmp):
+            h, w = imgs[0].shape[:2]
+            proc = subprocess.Popen(["ffmpeg", "-y", "-loglevel", "error", "-f", "rawvideo", "-pix_fmt", "rgb24",
+                                     "-s", f"{w}x{h}", "-r", str(fps), "-i", "-", "-pix_fmt", "yuv420p",
+                                     "-vf", "pad=ceil(iw/2)*2:ceil(ih/2)*2", "-f", "mp4", str(tmp)],
+                                    stdin=subprocess.PIPE)
+            for im in imgs:
+                proc.stdin.write(im.tobytes())
+            proc.stdin.close()
+            if proc.wait() != 0:
+                raise ValueError("--out: ffmpeg failed to write the movie")
+
+        write_with(path, ffmpeg)
     else:
+        buf = io.BytesIO()
         frames = [Image.fromarray(im) for im in imgs]
-        frames[0].save(tmp, format="GIF", save_all=True, append_images=frames[1:], duration=int(1000 / fps),
+        frames[0].save(buf, format="GIF", save_all=True, append_images=frames[1:], duration=int(1000 / fps),
                        loop=0)
-    tmp.replace(path)
+        write_bytes(path, buf.getvalue())
     return len(imgs)
 
 
 def run(args) -> int:
     import jax
 
-    from experiments.evaluate import build_env, method_registry
-    from experiments.methods import parse_params
+    from experiments.flags import build_env
+    from experiments.methods import method_registry, parse_params
     from sncore.config import PolicyConfig, parse_set
 
     if args.method not in method_registry():

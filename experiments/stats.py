@@ -9,11 +9,13 @@ import math
 import numpy as np
 
 METRICS = ["SR", "SPL", "PSC", "H_Coll", "Final"]
+# per-episode quantities reported beside the metrics (metres, steps, metres, wall contacts)
+EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
 LABELS = {"SR": "SR", "SPL": "SPL", "PSC": "PSC", "H_Coll": "H-Coll", "Final": "Final"}
 BOOTSTRAP = 1000  # resamples; fixed generator, so reruns give the same intervals
 
 
-def _boot_means(x, seed_of, n: int = BOOTSTRAP):
+def bootstrap_means(x, seed_of, n: int = BOOTSTRAP):
     """Bootstrap means of x [E] resampling episodes within each seed's set: [n]."""
     rng = np.random.default_rng(12345)
     means = np.zeros(n)
@@ -35,7 +37,7 @@ def summarise(x, seed_of) -> dict:
     half = 1.96 * std / math.sqrt(max(n, 1))
     seeds = np.unique(seed_of)
     sm = [float(x[seed_of == s].mean()) for s in seeds]
-    boot = _boot_means(x, seed_of)
+    boot = bootstrap_means(x, seed_of)
     return {"mean": mean, "std": std, "ci95": [mean - half, mean + half], "seed_means": sm,
             "seed_std": float(np.std(sm, ddof=1)) if len(sm) > 1 else 0.0,
             "boot95": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]}
@@ -52,7 +54,7 @@ def paired(a, b, seed_of) -> dict:
         p = 1.0 if mean == 0.0 else 0.0
     else:
         p = float(math.erfc(abs(mean / se) / math.sqrt(2.0)))
-    boot = _boot_means(d, np.asarray(seed_of))
+    boot = bootstrap_means(d, np.asarray(seed_of))
     return {"mean": mean, "ci95": [mean - 1.96 * se, mean + 1.96 * se],
             "boot95": [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))], "p": p}
 

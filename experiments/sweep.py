@@ -48,13 +48,13 @@ def _key(r, a):
 
 
 def _write_csv(path, rows):
-    from experiments.evaluate import write_atomic
+    from experiments.files import write_text
 
     cols = ["r_human", "alpha"] + [f"{k}{s}" for k in METRICS for s in ("", "_lo", "_hi")]
     lines = [",".join(cols)]
     for r in sorted(rows, key=lambda r: (r["r_human"], r["alpha"])):
         lines.append(",".join(f"{r[c]:.6g}" for c in cols))
-    write_atomic(path, "\n".join(lines) + "\n")
+    write_text(path, "\n".join(lines) + "\n")
 
 
 def _read_rows(out: pathlib.Path):
@@ -133,14 +133,17 @@ def _step(v):
 
 
 def _save(fig, path):
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp)
-    tmp.replace(path)
+    from experiments.files import write_figure
+
+    write_figure(fig, path)
 
 
 def run(args) -> int:
     from envs.rollout import run_episodes
-    from experiments.evaluate import OutLock, build_env, check_common, episode_keys, method_registry, write_atomic
+    from experiments.files import OutLock, write_json, write_npz
+    from experiments.flags import build_env, check_common
+    from experiments.methods import method_registry
+    from experiments.points import episode_keys
     from experiments.hosts import agree, is_main
     from experiments.stats import paired
     from experiments.ablation import FULL_METHODS
@@ -180,7 +183,7 @@ def run(args) -> int:
             if old.get(k) != config.get(k):
                 raise ValueError(f"{out} holds a sweep with a different {k} ({old.get(k)!r}, now {config.get(k)!r}); "
                                  "use another --out or the same arguments")
-    write_atomic(cfg_path, json.dumps(config, indent=2))
+    write_json(cfg_path, config)
 
     points = list(itertools.product(rs, als))
     if PAPER_POINT not in points:
@@ -208,10 +211,7 @@ def run(args) -> int:
                 o = run_episodes(env, pol, k, slots=args.batch, on_progress=lambda n, f=first: bar.set(f + n))
                 per.append(o["metrics"])
             per = {m: np.concatenate([p[m] for p in per]) for m in METRICS}
-            if is_main():
-                tmp = out / "points" / (_key(r, a) + ".tmp.npz")
-                np.savez(tmp, r_human=r, alpha=a, **per)
-                tmp.replace(out / "points" / (_key(r, a) + ".npz"))
+            write_npz(out / "points" / (_key(r, a) + ".npz"), r_human=r, alpha=a, **per)
             done[_key(r, a)] = {"r_human": np.float64(r), "alpha": np.float64(a), **per}
             _write_csv(out / "sweep.csv", grid_rows())
     rows = grid_rows()
@@ -221,9 +221,9 @@ def run(args) -> int:
     ref = done[_key(*PAPER_POINT)]
     bd = done[_key(*best)]
     diff = {k: paired(bd[k], ref[k], seed_of) for k in METRICS}
-    write_atomic(out / "best.json", json.dumps({"best": {"r_human": best[0], "alpha": best[1]},
-                                                 "best_metrics": best_row, "paper_point": list(PAPER_POINT),
-                                                 "paired_difference_from_paper_point": diff}, indent=2))
+    write_json(out / "best.json", {"best": {"r_human": best[0], "alpha": best[1]},
+                                    "best_metrics": best_row, "paper_point": list(PAPER_POINT),
+                                    "paired_difference_from_paper_point": diff})
     if is_main():
         plot(rows, rs, als, out, best)
     print(f"\nbest Final {100 * best_row['Final']:.2f} at r_human {best[0]}, alpha {best[1]}; "
@@ -233,7 +233,7 @@ def run(args) -> int:
 
 
 def add_parser(sub):
-    from experiments.evaluate import add_common
+    from experiments.flags import add_common
 
     p = sub.add_parser("sweep", help="SocialNav-Map over an r_human x alpha grid (resumable)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)

@@ -11,12 +11,11 @@ import argparse
 import csv
 import io
 import json
-import os
 import pathlib
 import sys
 import time
 
-from experiments.evaluate import write_atomic
+from experiments.files import write_figure, write_json, write_npz, write_text
 from experiments.progress import Progress
 
 __all__ = ["TRAIN_DEFAULTS", "train"]
@@ -56,12 +55,8 @@ def _plot(rows, path):
     ax[0].set_ylabel("evaluation episodes (%)")
     ax[1].legend(loc="best", fontsize=8)
     fig.tight_layout()
-    buf = io.BytesIO()
-    fig.savefig(buf, format="png", dpi=110)
+    write_figure(fig, path, dpi=110)
     plt.close(fig)
-    tmp = pathlib.Path(str(path) + ".tmp")
-    tmp.write_bytes(buf.getvalue())
-    os.replace(tmp, path)
 
 
 def train(env, pcfg, timesteps: int, out, seed: int = 0, evals: int = 10, episode_length: int | None = None,
@@ -91,16 +86,15 @@ def train(env, pcfg, timesteps: int, out, seed: int = 0, evals: int = 10, episod
             w = csv.writer(buf)
             w.writerow(CURVE_COLS)
             w.writerows(rows)
-            write_atomic(out / "curve.csv", buf.getvalue())
+            write_text(out / "curve.csv", buf.getvalue())
             bar.set(step)
-            if bar._bar is not None:
-                r = rows[-1]
-                bar._bar.set_postfix_str(f"eval SR {100 * r[3]:.0f}% coll {100 * r[4]:.0f}%")
+            r = rows[-1]
+            bar.note(f"eval SR {100 * r[3]:.0f}% coll {100 * r[4]:.0f}%")
 
         def save(step, make_policy, params):
             m = dict(meta, env_steps=int(step), wall_s=round(time.time() - t0, 1),
                      cpu_min=round((time.process_time() - c0) / 60, 1))
-            ppo.save_params(str(out), pcfg, (params[0], params[1]), m)
+            save_params(out, pcfg, (params[0], params[1]), m)
 
         _, params, metrics = ppo_train.train(normalize_observations=True,
             environment=tenv, num_timesteps=int(timesteps), episode_length=episode_length or env.cfg.max_steps,
@@ -115,6 +109,17 @@ def train(env, pcfg, timesteps: int, out, seed: int = 0, evals: int = 10, episod
     return metrics
 
 
+def save_params(out_dir, pcfg, params, meta: dict | None = None) -> None:
+    """``params`` = (normalizer, policy) as brax returns them; written to ``out_dir`` as
+    ``params.npz`` (plain arrays, one per leaf, named by its path; no pickle) and ``config.json``
+    (``envs.baselines.ppo.load_params`` reads them back); atomically."""
+    from envs.baselines import ppo
+
+    out_dir = pathlib.Path(out_dir)
+    write_npz(out_dir / "params.npz", **ppo.flat_params({"normalizer": params[0], "policy": params[1]}))
+    write_json(out_dir / "config.json", {"ppo": pcfg.to_json(), **(meta or {})}, indent=1)
+
+
 def _cfg_json(cfg):
     import dataclasses
 
@@ -123,7 +128,7 @@ def _cfg_json(cfg):
 
 def run(args) -> int:
     from envs.baselines.ppo import PPOConfig
-    from experiments.evaluate import build_env
+    from experiments.flags import build_env
 
     if not 10_000 <= args.timesteps <= 10**9:
         raise ValueError(f"--timesteps must be in [10000, 1000000000]; got {args.timesteps}")

@@ -113,7 +113,7 @@ def _sweep(sheared, floor, reverse: bool):
     return out
 
 
-def _is_fixed_point(u, floor):
+def is_fixed_point(u, floor):
     """True when no cell of u [H, W] would change under the sweep update (the same expression
     as in ``_sweep``, with every neighbour at its value in u; off the grid is UNREACHABLE)."""
     h, w = u.shape
@@ -124,7 +124,7 @@ def _is_fixed_point(u, floor):
     return jnp.all(jnp.maximum(floor, jnp.minimum(u, _godunov(a, b))) == u)
 
 
-def _solve(free, source, init, changed, max_rounds: int, tol: float, skip_fixed: bool = True):
+def sweep_solve(free, source, init, changed, max_rounds: int, tol: float, skip_fixed: bool = True):
     """Sweep from ``init`` (an upper bound on the solution) until converged.
 
     free, source: bool[H, W]; init: float32[H, W]; changed: bool scalar, False
@@ -169,7 +169,7 @@ def _solve(free, source, init, changed, max_rounds: int, tol: float, skip_fixed:
             # for bit: each cell sees unchanged neighbours), so the pairs that would only confirm
             # convergence are skipped; the count of pairs is kept as if they had run. Tested
             # only after a pair that reached no new cell (before, u is rarely converged).
-            fixed = lax.cond(skip_fixed & (last < _REACH_LIMIT), lambda v: _is_fixed_point(v, floor),
+            fixed = lax.cond(skip_fixed & (last < _REACH_LIMIT), lambda v: is_fixed_point(v, floor),
                              lambda v: jnp.bool_(False), u)
             new = lax.cond(fixed, lambda v: v, lambda v: lax.switch(k % 2, branches, v), u)
             change = jnp.max(jnp.abs(new - u))
@@ -187,7 +187,7 @@ def _solve(free, source, init, changed, max_rounds: int, tol: float, skip_fixed:
 
 def _single(free, source, max_rounds, tol, enabled=True):
     init = jnp.full(free.shape, UNREACHABLE, jnp.float32)
-    return _solve(free, source, init, jnp.asarray(enabled, bool), max_rounds, tol)
+    return sweep_solve(free, source, init, jnp.asarray(enabled, bool), max_rounds, tol)
 
 
 @functools.lru_cache(maxsize=32)
@@ -272,7 +272,7 @@ def _warm(free, source, prev_field, prev_free, prev_source, max_rounds, tol):
     t = jnp.min(jnp.where(worse, prev_field, jnp.inf))
     init = jnp.where(prev_field < t, prev_field, UNREACHABLE)
     changed = jnp.any(free != prev_free) | jnp.any(src != prev_src)
-    return _solve(free, source, init, changed, max_rounds, tol)
+    return sweep_solve(free, source, init, changed, max_rounds, tol)
 
 
 @functools.lru_cache(maxsize=32)

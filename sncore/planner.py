@@ -18,7 +18,7 @@ from sncore.eikonal import UNREACHABLE, distance_field
 
 __all__ = ["dilate", "disk_mask", "traversable", "around_cost", "short_term_goal", "choose_action", "trace_path"]
 
-STOP, FORWARD, LEFT, RIGHT = 0, 1, 2, 3
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP  # noqa: F401  (re-exported: the planner's actions)
 
 
 def dilate(mask, radius, max_r: int):

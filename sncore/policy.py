@@ -1,6 +1,6 @@
 """SocialNav-Map as a pure policy: ``init(config, obs) -> state``, ``act(config, state, obs)``.
 
-``config`` is a ``SNMConfig`` pytree: the static ``PolicyConfig`` (shapes, camera) is aux
+``config`` is a ``SNMConfig`` pytree: its ``shapes`` (a ``PolicyConfig``: map, window, camera) are aux
 data, the ``Hyper`` scalars are leaves, so jit traces them and a sweep (or the ablation
 switches) reuse one compiled function. Everything vmaps over episodes.
 
@@ -19,20 +19,20 @@ from sncore import coords, dynamic, planner, prediction, projection
 from sncore.eikonal import distance_field
 from sncore.config import Hyper, PolicyConfig
 
-__all__ = ["SNMConfig", "PolicyState", "init", "act", "make_config", "variant_hyper", "variant_static", "VARIANTS",
-           "BASES", "ABLATIONS", "DEPARTURES"]
+__all__ = ["SNMConfig", "PolicyState", "init", "act", "make_config", "variant_hyper", "variant_shapes", "VARIANTS",
+           "BASES", "ABLATIONS", "DEPARTURES", "PRE_DEPARTURES_HYPER", "PRE_DEPARTURES_SHAPES"]
 
 
 @flax.struct.dataclass
 class SNMConfig:
-    static: PolicyConfig = flax.struct.field(pytree_node=False)
+    shapes: PolicyConfig = flax.struct.field(pytree_node=False)
     hyper: Hyper
 
 
 @flax.struct.dataclass
 class PolicyState:
     start: jax.Array  # [3] world pose at the first observation (map anchor)
-    static: jax.Array  # bool[M, M] obstacles from depth
+    static_map: jax.Array  # bool[M, M] the static map: obstacles from depth
     expire: jax.Array  # int16 (or int32, ``dynamic.layer_dtype``)[M, M] dynamic layer (last active step)
     marks: jax.Array  # bool[M, M] collision marks, kept for the episode
     hist_xy: jax.Array  # [N, n, 2] world m, oldest first
@@ -49,10 +49,16 @@ class PolicyState:
 # humans, state kept between episodes) are not copied.
 RELEASED_HYPER = {"w_base": 0.1, "alpha": 0.3, "fusion_points": 3.0, "pred_decay": 0.0, "band_footprint": True,
                   "around_cost": 1.0, "released_clearing": True, "released_marks": True}
-RELEASED_STATIC = {"window_cells": 480, "recentre_every": 10}
-# each departure alone: the released value of one row, everything else snmap's
+RELEASED_SHAPES = {"window_cells": 480, "recentre_every": 10}
+# snmap's values on every departure row before the departures were measured (pinned: the
+# departures table pairs each row with these, whatever the defaults become)
+PRE_DEPARTURES_HYPER = {"w_base": 1.0, "alpha": 0.5, "fusion_points": 100.0, "pred_decay": -1.0,
+                        "band_footprint": False, "around_cost": 0.0, "released_clearing": False,
+                        "released_marks": False}
+PRE_DEPARTURES_SHAPES = {"window_cells": 192, "recentre_every": 1}
+# each departure alone: the released value of one row, everything else as before the departures
 DEPARTURES = {
-    "window": ({}, RELEASED_STATIC),  # 480-cell window re-centred every 10 steps (intermediate goal 8 m away)
+    "window": ({}, RELEASED_SHAPES),  # 480-cell window re-centred every 10 steps (intermediate goal 8 m away)
     "fusion": ({"w_base": 0.1, "alpha": 0.3, "fusion_points": 3.0}, {}),
     "footprint": ({"band_footprint": True}, {}),
     "decay": ({"pred_decay": 0.0}, {}),
@@ -61,8 +67,10 @@ DEPARTURES = {
     "marks": ({"released_marks": True}, {}),
 }
 # full methods: (Hyper values, PolicyConfig values)
-BASES = {"socialnav_map": ({}, {}), "socialnav_map/released": (RELEASED_HYPER, RELEASED_STATIC)}
-BASES.update({f"socialnav_map/released_{k}": v for k, v in DEPARTURES.items()})
+BASES = {"socialnav_map": ({}, {}), "socialnav_map/released": (RELEASED_HYPER, RELEASED_SHAPES),
+         "socialnav_map/pre_departures": (PRE_DEPARTURES_HYPER, PRE_DEPARTURES_SHAPES)}
+BASES.update({f"socialnav_map/released_{k}": ({**PRE_DEPARTURES_HYPER, **h}, {**PRE_DEPARTURES_SHAPES, **sh})
+              for k, (h, sh) in DEPARTURES.items()})
 # Table II's variants, each a switch on top of a full method: METHOD/no_...
 ABLATIONS = {"no_intermediate_goal": {"intermediate_goal": False}, "no_history": {"history_prediction": False},
              "no_orientation": {"orientation_prediction": False}, "no_fusion": {"fusion": False},
@@ -79,7 +87,7 @@ def _variant(variant: str):
     return VARIANTS[variant]
 
 
-def variant_static(variant: str) -> dict:
+def variant_shapes(variant: str) -> dict:
     """The PolicyConfig values a variant's full method sets (the released window, say)."""
     return dict(BASES[_variant(variant)[0]][1])
 
@@ -91,26 +99,26 @@ def variant_hyper(variant: str, overrides: dict | None = None) -> Hyper:
     return Hyper(**BASES[base][0]).replace(**(overrides or {})).replace(**switch)
 
 
-def make_config(static: PolicyConfig, hyper: Hyper | None = None, variant: str = "socialnav_map") -> SNMConfig:
+def make_config(shapes: PolicyConfig, hyper: Hyper | None = None, variant: str = "socialnav_map") -> SNMConfig:
     """``hyper``: a complete Hyper (the variant's switch is applied on top), or None for the
     variant's own values (``variant_hyper``)."""
     _, switch = _variant(variant)
     hyper = variant_hyper(variant) if hyper is None else hyper.replace(**switch)
-    hyper.validate(static)
-    return SNMConfig(static=static, hyper=jax.tree_util.tree_map(jnp.asarray, hyper))
+    hyper.validate(shapes)
+    return SNMConfig(shapes=shapes, hyper=jax.tree_util.tree_map(jnp.asarray, hyper))
 
 
 def init(config: SNMConfig, obs) -> PolicyState:
-    c = config.static
+    c = config.shapes
     M, N, n = c.map_cells, obs["humans_xy"].shape[0], c.history
     return PolicyState(start=jnp.asarray(obs["pose"], jnp.float32),
-                       static=jnp.zeros((M, M), bool), expire=dynamic.empty_layer(M, dynamic.layer_dtype(c.max_steps)),
+                       static_map=jnp.zeros((M, M), bool), expire=dynamic.empty_layer(M, dynamic.layer_dtype(c.max_steps)),
                        marks=jnp.zeros((M, M), bool), hist_xy=jnp.zeros((N, n, 2), jnp.float32),
                        hist_valid=jnp.zeros((N, n), bool), t=jnp.int32(0), stuck=jnp.int32(0),
                        lost=jnp.int32(0), last=jnp.int32(planner.FORWARD), win_origin=jnp.zeros(2, jnp.int32))
 
 
-def _predicted_disks(config, st, obs):
+def predicted_disks(config, st, obs):
     """Every disk to stamp this step: centres (world m) [P, 2], radii (cells) [P], mask [P], the
     predictions (history, orientation, fused) for drawing, and each disk's life (steps) [P].
     The first N (1 + 2K) disks are, per human, its position and its two predicted trajectories.
@@ -119,7 +127,7 @@ def _predicted_disks(config, st, obs):
     stamped predicted point a ``pred_width`` disk, or with ``band_footprint`` the released band
     of small disks across the heading, living ``pred_decay`` steps (``t_decay`` when it is -1).
     """
-    h, c = config.hyper, config.static
+    h, c = config.hyper, config.shapes
     res = c.resolution_m
     xy, heading, valid = obs["humans_xy"], obs["humans_heading"], obs["humans_valid"]
     K = c.horizon
@@ -168,7 +176,7 @@ def _predicted_disks(config, st, obs):
             jnp.concatenate([life.reshape(-1), jnp.full((b_r.size,), pred_life)]))
 
 
-def _mark_collision(marks, agent_cell, heading_map, width, cfg, released=False):
+def mark_collision(marks, agent_cell, heading_map, width, cfg, released=False):
     """Mark cells ahead of the robot, 2 * width + 1 cells wide: 0.20 / 0.225 / 0.25 m ahead, or
     with ``released`` (traced bool) the released program's 0.20 / 0.25 m."""
     res = cfg.resolution_m
@@ -207,31 +215,31 @@ def _window(st, agent, c):
 
 def act(config: SNMConfig, st: PolicyState, obs):
     """One policy step -> (state, action int32, info dict for rendering)."""
-    c, h = config.static, config.hyper
+    c, h = config.shapes, config.hyper
     res, W = c.resolution_m, c.window_cells
     pose = obs["pose"]
     # 1. static map
-    static = projection.update_static_map(st.static, obs["depth"], pose, st.start, c, h.released_clearing)
+    static_map = projection.update_static_map(st.static_map, obs["depth"], pose, st.start, c, h.released_clearing)
     # 2. coordinates
     agent = coords.world_to_map(pose[:2], st.start, c)  # (col, row) map cells
     heading_map = coords.heading_to_map(pose[2], st.start)
     goal = coords.world_to_map(obs["goal"], st.start, c)
     # collision marks for a blocked forward step (wider when stuck repeatedly)
     stuck = jnp.where(obs["blocked"], st.stuck + 1, 0)
-    marks = jnp.where(obs["blocked"], _mark_collision(st.marks, agent, heading_map, mark_width(stuck, h.released_marks),
+    marks = jnp.where(obs["blocked"], mark_collision(st.marks, agent, heading_map, mark_width(stuck, h.released_marks),
                                                       c, h.released_marks), st.marks)
     # 3. prediction and 4. dynamic obstacles
     hist_xy, hist_valid = prediction.push_history(st.hist_xy, st.hist_valid, obs["humans_xy"],
                                                   obs["humans_valid"])
     st = st.replace(hist_xy=hist_xy, hist_valid=hist_valid)
-    centres, radii, mask, preds, life = _predicted_disks(config, st, obs)
+    centres, radii, mask, preds, life = predicted_disks(config, st, obs)
     expire = dynamic.stamp_disks(st.expire, coords.world_to_map(centres, st.start, c), radii, mask,
                                  st.t, life, c.max_disk_cells)
     # 5. local window (re-centred on the robot every ``recentre_every`` steps) and planner
     r0, c0 = _window(st, agent, c)
     win = lambda a: jax.lax.dynamic_slice(a, (r0, c0), (W, W))  # noqa: E731
     dyn_w = win(dynamic.active(expire, st.t))
-    obstacles = win(static) | dyn_w | win(marks)
+    obstacles = win(static_map) | dyn_w | win(marks)
     off = jnp.stack([c0, r0]).astype(jnp.float32)
     agent_l, goal_l = agent - off, goal - off
     goal_w = coords.intermediate_goal(agent_l, goal_l, W, h.intermediate_goal)
@@ -268,7 +276,7 @@ def act(config: SNMConfig, st: PolicyState, obs):
     give_up = lost > c.give_up_steps
     action = jnp.where(ok, action, jnp.where(give_up, planner.STOP, planner.LEFT)).astype(jnp.int32)
     marks = jnp.where(ok, marks, False)
-    new = st.replace(static=static, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
+    new = st.replace(static_map=static_map, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
                      last=action, win_origin=jnp.stack([r0, c0]))
     info = {"window_origin": jnp.stack([r0, c0]), "obstacles": obstacles, "dynamic": dyn_w,
             "field": field, "stg": stg, "goal_window": goal_w, "has_path": has_path,

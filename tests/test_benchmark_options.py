@@ -90,7 +90,7 @@ def test_repelled_humans_step_aside_at_their_speed_as_the_rule_says():
     occ[0] = occ[-1] = occ[:, 0] = occ[:, -1] = True
     ep = NS(clear_m=clearance(jnp.asarray(occ), RES))
     hs = NS(xy=jnp.asarray(xy), heading=jnp.asarray(heading))
-    got, blocked = hm._repel(hs, ep, jnp.asarray(prop), jnp.asarray(walk), jnp.asarray(valid), HumanConfig(), RES)
+    got, blocked = hm.repel_step(hs, ep, jnp.asarray(prop), jnp.asarray(walk), jnp.asarray(valid), HumanConfig(), RES)
     want = _repel_numpy(xy, heading, prop, walk, valid)
     np.testing.assert_allclose(np.asarray(got), want, atol=1e-5)
     assert not np.asarray(blocked).any()
@@ -100,7 +100,7 @@ def test_repelled_humans_step_aside_at_their_speed_as_the_rule_says():
     hd2 = np.array([0.0, math.pi], np.float32)
     prop2 = xy2 + np.array([[0.08, 0.0], [-0.08, 0.0]], np.float32)
     hs2 = NS(xy=jnp.asarray(xy2), heading=jnp.asarray(hd2))
-    got2, _ = hm._repel(hs2, ep, jnp.asarray(prop2), jnp.ones(2, bool), jnp.ones(2, bool), HumanConfig(), RES)
+    got2, _ = hm.repel_step(hs2, ep, jnp.asarray(prop2), jnp.ones(2, bool), jnp.ones(2, bool), HumanConfig(), RES)
     got2 = np.asarray(got2)
     assert np.all(np.abs(got2[:, 1] - 3.0) < 1e-6)  # exactly head-on: pushed straight back, not aside
     assert got2[0, 0] < 2.0 and got2[1, 0] > 3.5  # the push (8 v e^{-0.28}) outweighs the path: they back off

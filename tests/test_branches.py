@@ -94,10 +94,10 @@ def test_mark_collision_marks_cells_ahead_with_the_stuck_width():
     M = PCFG.map_cells
     marks = jnp.zeros((M, M), bool)
     agent = jnp.array([100.0, 120.0])
-    m1 = np.asarray(snm._mark_collision(marks, agent, 0.0, 1, PCFG))
+    m1 = np.asarray(snm.mark_collision(marks, agent, 0.0, 1, PCFG))
     rows, cols = np.nonzero(m1)
     assert set(cols) == {104, 105} and set(rows) == {119, 120, 121}  # 0.20-0.25 m ahead, 3 wide
-    m4 = np.asarray(snm._mark_collision(marks, agent, math.pi / 2, 4, PCFG))
+    m4 = np.asarray(snm.mark_collision(marks, agent, math.pi / 2, 4, PCFG))
     rows, cols = np.nonzero(m4)
     assert set(rows) == {124, 125} and set(cols) == set(range(96, 105))  # facing +y: ahead in rows, 9 wide
 
@@ -143,16 +143,16 @@ def test_no_path_recovery_turns_drops_marks_then_stops():
     ring = np.abs(np.hypot(yy - M // 2, xx - M // 2) - 6) < 1.0  # a closed ring 0.3 m around the robot
     marks = np.zeros((M, M), bool)
     marks[M // 2 + 30, M // 2 + 30] = True
-    st = st.replace(static=jnp.asarray(ring), marks=jnp.asarray(marks))
+    st = st.replace(static_map=jnp.asarray(ring), marks=jnp.asarray(marks))
     act = jax.jit(snm.act)
     acts, losts = [], []
-    for _ in range(cfg.static.give_up_steps + 2):
+    for _ in range(cfg.shapes.give_up_steps + 2):
         st, a, info = act(cfg, st, obs)
         acts.append(int(a))
         losts.append(int(st.lost))
         assert not bool(info["has_path"])
         assert not np.asarray(st.marks).any()  # collision marks dropped
-    n = cfg.static.give_up_steps
+    n = cfg.shapes.give_up_steps
     assert acts[:n] == [LEFT] * n  # turning to look
     assert acts[n] == 0  # then it gives up
     assert losts[:3] == [1, 2, 3]
@@ -169,12 +169,12 @@ def test_near_the_goal_it_aims_at_the_goal_itself():
     stub[M // 2 - 4:M // 2 + 5, M // 2 + 5] = True
     act = jax.jit(snm.act)
     obs = _obs(pose, [5.45, 5.0], _depth(hm, pose))
-    st, a, info = act(cfg, snm.init(cfg, obs).replace(static=jnp.asarray(stub)), obs)
+    st, a, info = act(cfg, snm.init(cfg, obs).replace(static_map=jnp.asarray(stub)), obs)
     stg = np.asarray(info["stg"]) - PCFG.window_cells // 2  # relative to the agent, at the window's centre
     assert abs(math.degrees(math.atan2(stg[1], stg[0]))) > 15  # the ring's best cell is round the stub
     assert int(a) == FORWARD  # but it heads for the goal
     obs = _obs(pose, [5.65, 5.0], _depth(hm, pose))  # 0.65 m: beyond the override, the planner leads
-    _, a2, _ = act(cfg, snm.init(cfg, obs).replace(static=jnp.asarray(stub)), obs)
+    _, a2, _ = act(cfg, snm.init(cfg, obs).replace(static_map=jnp.asarray(stub)), obs)
     assert int(a2) in (LEFT, RIGHT)
 
 

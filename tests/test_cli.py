@@ -232,7 +232,7 @@ def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):
 
     from envs.config import scenario_config
     from envs.floorplan import generate
-    from experiments.evaluate import episode_keys
+    from experiments.points import episode_keys
 
     ep = np.load(b / "episodes-astar.npz")
     rows = list(csv.DictReader(open(b / "episodes.csv")))

@@ -186,8 +186,8 @@ def test_naive_warm_start_would_be_wrong(random_maps, solved):
     old = np.asarray(distance_field(free, src))
     new_free = free.copy()
     new_free[5:35, 20] = False  # a wall across the path
-    from sncore.eikonal import _solve
-    naive, _ = _solve(jnp.asarray(new_free), jnp.asarray(src), jnp.asarray(old), jnp.bool_(True),
+    from sncore.eikonal import sweep_solve
+    naive, _ = sweep_solve(jnp.asarray(new_free), jnp.asarray(src), jnp.asarray(old), jnp.bool_(True),
                       200, 1e-4)  # sweep from the old field without the reset
     naive = np.asarray(naive)
     good = np.asarray(distance_field_warm(new_free, src, old, free, src))
@@ -215,10 +215,10 @@ def test_skipping_the_sweeps_of_a_converged_field_changes_no_bit(random_maps, ma
     """The solve stops sweeping once the field is a fixed point of the update: field and round
     count are bit for bit those of sweeping on until two quiet pairs (or the round cap), on
     every map kind and on door maps, from cold and from a warm (partly kept) start."""
-    from sncore.eikonal import _is_fixed_point, _solve
+    from sncore.eikonal import is_fixed_point, sweep_solve
 
     def solve(free, src, init, skip):
-        return _solve(free, src, init, jnp.bool_(True), max_rounds, 1e-4, skip_fixed=skip)
+        return sweep_solve(free, src, init, jnp.bool_(True), max_rounds, 1e-4, skip_fixed=skip)
 
     run = jax.jit(jax.vmap(solve, in_axes=(0, 0, 0, None)), static_argnums=3)
     rng = np.random.default_rng(8)
@@ -236,18 +236,18 @@ def test_skipping_the_sweeps_of_a_converged_field_changes_no_bit(random_maps, ma
         np.testing.assert_array_equal(np.asarray(got_rounds), np.asarray(want_rounds))
     if max_rounds == 64:  # the skip is taken: most converged fields are exact fixed points
         floor = np.where(free, 0.0, UNREACHABLE).astype(np.float32)
-        fixed = np.asarray(jax.vmap(_is_fixed_point)(ref, floor))
+        fixed = np.asarray(jax.vmap(is_fixed_point)(ref, floor))
         assert fixed.mean() > 0.8
 
 
 def test_the_fixed_point_test_agrees_with_one_more_round_of_sweeps(random_maps, solved):
-    """``_is_fixed_point`` says True exactly when another round of sweeps would leave the field
+    """``is_fixed_point`` says True exactly when another round of sweeps would leave the field
     unchanged, bit for bit: on converged fields, and after raising one reachable cell by one
     ulp, by 1e-3 or by half a cell (each must be swept back down)."""
-    from sncore.eikonal import _is_fixed_point, _solve
+    from sncore.eikonal import is_fixed_point, sweep_solve
 
-    one_round = jax.jit(jax.vmap(lambda f, s, u: _solve(f, s, u, jnp.bool_(True), 1, 0.0, skip_fixed=False)[0]))
-    check = jax.jit(jax.vmap(_is_fixed_point))
+    one_round = jax.jit(jax.vmap(lambda f, s, u: sweep_solve(f, s, u, jnp.bool_(True), 1, 0.0, skip_fixed=False)[0]))
+    check = jax.jit(jax.vmap(is_fixed_point))
     free = np.stack([m[1] for m in random_maps])
     src = np.stack([m[2] for m in random_maps])
     floor = np.where(free, 0.0, UNREACHABLE).astype(np.float32)

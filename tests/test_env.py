@@ -203,12 +203,12 @@ def test_policies_that_never_read_depth_run_without_the_camera_and_the_same_epis
 def test_episode_fields_are_the_geodesic_fields_of_the_goal_and_of_the_used_humans_waypoints(env):
     """The goal field and every used human's route fields equal a direct solve from the goal /
     waypoint cell (the episode sampler skips only solves whose result it never uses)."""
-    from envs.episode import _coarse_factor
+    from envs.episode import coarse_factor
     from envs.geometry import clearance
     from sncore.eikonal import distance_field
 
     cfg, res = env.cfg, env.res
-    f = _coarse_factor(cfg)
+    f = coarse_factor(cfg)
     eps = jax.jit(jax.vmap(lambda k: env.reset(k).pipeline_state.ep))(jax.random.split(jax.random.PRNGKey(9), 6))
     solve = jax.jit(distance_field)
     n_used = 0

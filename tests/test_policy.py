@@ -69,7 +69,7 @@ def test_wall_lands_at_its_range_and_bearing(tilt, heading):
     ref.reset({"pose": start, "humans_xy": np.zeros((1, 2))})
     ref.project(np.asarray(depth_of(hm, pose, cam)), start)
     # float32 here, float64 there: a few points round to the neighbouring cell
-    diff = (ref.static != np.asarray(obst)).sum()
+    diff = (ref.static_map != np.asarray(obst)).sum()
     assert diff <= 0.1 * np.asarray(obst).sum(), (diff, np.asarray(obst).sum())
 
 
@@ -193,7 +193,7 @@ def test_an_expired_human_disk_leaves_the_wall_under_it_in_the_planners_obstacle
     wall_row = half + 10  # 0.5 m to the robot's left, in map cells
     static = np.zeros((PCFG.map_cells,) * 2, bool)
     static[wall_row, half - 20:half + 20] = True
-    st = st.replace(static=jnp.asarray(static))
+    st = st.replace(static_map=jnp.asarray(static))
     act = jax.jit(snm.act)
     seen = []
     for t in range(6):
@@ -365,7 +365,7 @@ def _run_variant(variant, steps=6):
 
 
 def _layer_at(st, cfg, xy):
-    cell = np.round(np.asarray(coords.world_to_map(jnp.asarray(xy), st.start, cfg.static))).astype(int)
+    cell = np.round(np.asarray(coords.world_to_map(jnp.asarray(xy), st.start, cfg.shapes))).astype(int)
     act_ = np.asarray(dynamic.active(st.expire, st.t - 1))
     return act_[cell[..., 1], cell[..., 0]]
 

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from envs.baselines import ppo
+from experiments.train_ppo import save_params
 from envs.config import EnvConfig, HumanConfig, SceneConfig
 from envs.env import FORWARD, LEFT, STOP, SocialNavEnv
 from envs.raycast import camera_rays
@@ -145,7 +146,7 @@ def _np_policy(params_dir, x):
 def random_params(tmp_path_factory):
     """A freshly initialised policy with a non-trivial normaliser, saved as train-ppo saves it."""
     pc = ppo.PPOConfig(hidden=(16, 8))
-    _, tmpl = ppo._template(pc)
+    _, tmpl = ppo.params_template(pc)
     rng = np.random.default_rng(0)
     # weights of unit gain (1 / sqrt(fan in)) so that the actions vary with the input
     pol = jax.tree_util.tree_map(lambda a: jnp.asarray(rng.normal(size=a.shape) / math.sqrt(a.shape[0] if a.ndim == 2 else 10),
@@ -153,7 +154,7 @@ def random_params(tmp_path_factory):
     norm = tmpl["normalizer"].replace(mean=jnp.asarray(rng.normal(size=pc.obs_size), jnp.float32),
                                       std=jnp.asarray(rng.uniform(0.5, 2.0, pc.obs_size), jnp.float32))
     d = tmp_path_factory.mktemp("ppo_params")
-    ppo.save_params(str(d), pc, (norm, pol), {"note": "test"})
+    save_params(d, pc, (norm, pol), {"note": "test"})
     return str(d), pc
 
 
@@ -188,7 +189,7 @@ def test_params_round_trip_and_errors(room_env, random_params, tmp_path):
         ppo.load_params(str(tmp_path))
     # config and params disagree (another network width): named, not a shape crash
     bad = tmp_path / "bad"
-    ppo.save_params(str(bad), dataclasses.replace(pc, hidden=(16, 8)), ppo.load_params(path)[2])
+    save_params(bad, dataclasses.replace(pc, hidden=(16, 8)), ppo.load_params(path)[2])
     import json
 
     doc = json.loads((bad / "config.json").read_text())
@@ -232,7 +233,7 @@ def test_shipped_params_reproduce_the_published_episodes():
 
     from envs.config import preset
     from envs.rollout import run_episodes
-    from experiments.evaluate import episode_keys
+    from experiments.points import episode_keys
 
     env = SocialNavEnv(preset("socialnav_map"))
     rows = {r["method"]: r for r in csv.DictReader((pathlib.Path(__file__).resolve().parents[1] /

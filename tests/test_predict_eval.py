@@ -152,17 +152,17 @@ def test_the_policy_stamps_the_velocity_prediction_when_selected():
     cfg = snm.make_config(c, hyp)
     v = np.array([[0.1, 0.0], [0.0, -0.2]], np.float32)
     hist = np.arange(-4, 1, dtype=np.float32)[None, :, None] * v[:, None] + np.array([[[1.0, 1.0]], [[2.0, 2.0]]])
-    st = snm.PolicyState(start=jnp.zeros(3), static=None, expire=None, marks=None, hist_xy=jnp.asarray(hist),
+    st = snm.PolicyState(start=jnp.zeros(3), static_map=None, expire=None, marks=None, hist_xy=jnp.asarray(hist),
                          hist_valid=jnp.ones((2, 5), bool), t=0, stuck=0, lost=0, last=0)
     obs = {"humans_xy": jnp.asarray(hist[:, -1]), "humans_heading": jnp.array([2.0, 2.0]),  # heading ignored
            "humans_valid": jnp.array([True, True])}
-    centres, radii, mask = snm._predicted_disks(cfg, st, obs)[:3]
+    centres, radii, mask = snm.predicted_disks(cfg, st, obs)[:3]
     n = 2 * (1 + 2 * 4)  # the disks of the positions and the predicted points (then the released band's)
     centres, mask = np.asarray(centres)[:n].reshape(2, 1 + 2 * 4, 2), np.asarray(mask)[:n]
     want = hist[:, -1:] + 0.5 * np.arange(1, 5)[None, :, None] * v[:, None]  # constant velocity, halved
     np.testing.assert_allclose(centres[:, 1:5], want, atol=1e-5)
     assert np.asarray(mask).reshape(2, 9)[:, 5:].sum() == 0  # no second (unfused) set
-    off = snm._predicted_disks(snm.make_config(c, hyp.replace(velocity_predictor=False)), st, obs)[0]
+    off = snm.predicted_disks(snm.make_config(c, hyp.replace(velocity_predictor=False)), st, obs)[0]
     assert not np.allclose(np.asarray(off)[:n].reshape(2, 9, 2)[:, 1:5], want, atol=1e-3)
 
 

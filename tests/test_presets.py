@@ -35,7 +35,7 @@ def small(name, **humans):
 
 
 def test_unknown_preset_is_refused_with_the_names():
-    with pytest.raises(ValueError, match="--preset must be one of .*falcon2024.*socialnav_map"):
+    with pytest.raises(ValueError, match="^preset must be one of .*falcon2024.*socialnav_map"):
         preset("habitat")
     assert sorted(PRESETS) == sorted(SOURCES)
 
@@ -65,7 +65,7 @@ def test_robot_step_and_turn_match_the_source(name):
 def _walkers(env, routes, heading, speed=0.09):
     """An episode whose humans i walk routes[i] = (start, goal) (m), the others off."""
     ep = jax.jit(env.reset)(jax.random.PRNGKey(1)).pipeline_state.ep
-    cell = env.f * env.res
+    cell = env.route_factor * env.res
     h, w = ep.human_fields.shape[-2:]
     free = np.ones((h, w), bool)
     N = ep.human_valid.shape[0]
@@ -100,7 +100,7 @@ def test_two_humans_walking_head_on_never_overlap():
     # Checked against the old positions it would move (0.85 m from the first's old position).
     env = SocialNavEnv(small("fast_crowd"), heights=np.zeros((128, 128), np.float32))
     ep, hs = _walkers(env, [((2.0, 3.2), (5.0, 3.2)), ((3.1, 3.2), (0.5, 3.2))], np.nan, speed=0.25)
-    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.f))
+    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.route_factor))
     gaps = []
     for i in range(30):
         hs = step(jax.random.PRNGKey(i), hs)
@@ -113,7 +113,7 @@ def test_human_turns_in_place_then_walks_at_its_speed_then_stands():
     env = SocialNavEnv(small("socialnav_map"), heights=np.zeros((128, 128), np.float32))
     # facing away from its path (pi/2 off): it must turn at 4.77 deg/step before walking
     ep, hs = _one_walker(env, (1.0, 3.2), (5.0, 3.2), math.pi / 2)
-    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.f))
+    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.zeros(2), env.cfg, env.res, env.route_factor))
     xs, hd, fin = [], [], []
     for i in range(120):
         hs = step(jax.random.PRNGKey(i), hs)
@@ -259,7 +259,7 @@ def test_a_blocked_human_gives_up_its_waypoint_after_ten_waits():
     blocked steps, heads for its next waypoint instead."""
     env = SocialNavEnv(small("fast_crowd"), heights=np.zeros((128, 128), np.float32))
     ep, hs = _walkers(env, [((1.0, 3.2), (5.0, 3.2)), ((1.6, 3.2), (1.6, 3.2))], np.nan, speed=0.25)
-    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.full(2, -10.0), env.cfg, env.res, env.f))
+    step = jax.jit(lambda k, hs: step_humans(k, hs, ep, jnp.full(2, -10.0), env.cfg, env.res, env.route_factor))
     targets, xs = [], []
     for i in range(13):
         hs = step(jax.random.PRNGKey(i), hs)
@@ -276,12 +276,12 @@ def test_reacting_humans_wait_for_the_robot_close_ahead(react):
     env = SocialNavEnv(cfg, heights=np.zeros((128, 128), np.float32))
     ep, hs = _walkers(env, [((1.2, 3.2), (5.0, 3.2))], np.nan, speed=0.09)
     robot = jnp.array([2.0, 3.2])  # 0.8 m ahead of the human, on its path
-    hs2 = jax.jit(lambda k, hs: step_humans(k, hs, ep, robot, env.cfg, env.res, env.f))(jax.random.PRNGKey(0), hs)
+    hs2 = jax.jit(lambda k, hs: step_humans(k, hs, ep, robot, env.cfg, env.res, env.route_factor))(jax.random.PRNGKey(0), hs)
     moved = float(jnp.linalg.norm(hs2.xy[0] - hs.xy[0]))
     assert (moved < 1e-6) if react else (moved > 0.05)
     # behind the human (not ahead): a reacting human walks on
     behind = jnp.array([0.4, 3.2])
-    hs3 = jax.jit(lambda k, hs: step_humans(k, hs, ep, behind, env.cfg, env.res, env.f))(jax.random.PRNGKey(0), hs)
+    hs3 = jax.jit(lambda k, hs: step_humans(k, hs, ep, behind, env.cfg, env.res, env.route_factor))(jax.random.PRNGKey(0), hs)
     assert float(jnp.linalg.norm(hs3.xy[0] - hs.xy[0])) > 0.05
 
 
@@ -291,7 +291,7 @@ def test_a_broken_pool_fails_instead_of_spinning(pool_env, pool_astar, monkeypat
 
     env, pol = pool_env, pool_astar
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))  # as above: one program
-    real = rollout._compiled
+    real = rollout.compiled_programs
 
     def broken(*a):  # the finished count never rises, or the loop steps on past any episode's end
         init, segment = real(*a)
@@ -299,6 +299,6 @@ def test_a_broken_pool_fails_instead_of_spinning(pool_env, pool_astar, monkeypat
             return init, lambda c, *b: (lambda n: n.replace(done=n.done * 0))(segment(c, *b))
         return init, lambda c, *b: (lambda n: n.replace(t=n.t + 10_000))(segment(c, *b))
 
-    monkeypatch.setattr(rollout, "_compiled", broken)
+    monkeypatch.setattr(rollout, "compiled_programs", broken)
     with pytest.raises(RuntimeError, match="stalled: 10 of 10" if bug[0] == "l" else "episode pool stalled"):
         run_episodes(env, pol, keys, slots=3, devices=2, record=True)

@@ -145,7 +145,7 @@ def _crossings(origin, heading, n=120):
     th = jnp.float32(heading) + jnp.asarray(alpha, jnp.float32)
     dirs = jnp.stack([jnp.cos(th), jnp.sin(th)], -1)
     x0, y0 = (jnp.float32(v) for v in origin)
-    t, _ = raycast._column_cells(jnp.zeros((40, 40)), RES, (x0, y0), dirs, n)
+    t, _ = raycast.column_cells(jnp.zeros((40, 40)), RES, (x0, y0), dirs, n)
     return np.asarray(t), np.asarray(dirs, np.float64), (float(x0), float(y0))
 
 
@@ -192,7 +192,7 @@ def test_the_merge_is_the_sort_of_both_lists_bit_for_bit():
         t, dirs, _ = _crossings(origin, rng.uniform(-math.pi, math.pi))
         lists = []
         for p, d in zip(origin, jnp.asarray(dirs, jnp.float32).T):
-            lists.append(np.asarray(raycast._line_crossings(*raycast._axis_lines(jnp.float32(p), d, RES), RES, k)))
+            lists.append(np.asarray(raycast.line_crossings(*raycast.axis_lines(jnp.float32(p), d, RES), RES, k)))
         np.testing.assert_array_equal(t, np.sort(np.concatenate(lists, 1), 1)[:, :120])
 
 
@@ -203,13 +203,13 @@ def test_the_rank_counts_ties_as_searchsorted_does():
 
     rng = np.random.default_rng(6)
     d = jnp.asarray(np.stack([np.cos(a) for a in rng.uniform(-math.pi, math.pi, 8)]), jnp.float32)
-    b, s, g, safe = raycast._axis_lines(jnp.float32(rng.uniform(0, 2)), d, RES)
+    b, s, g, safe = raycast.axis_lines(jnp.float32(rng.uniform(0, 2)), d, RES)
     n = 50
-    lst = raycast._line_crossings(b, s, g, safe, RES, jnp.arange(n, dtype=jnp.float32)[None])
+    lst = raycast.line_crossings(b, s, g, safe, RES, jnp.arange(n, dtype=jnp.float32)[None])
     mid = 0.5 * (lst[:, 1:] + lst[:, :-1])
     v = jnp.concatenate([lst, mid, lst[:, -1:] * 2, jnp.zeros((8, 1)), jnp.full((8, 1), jnp.inf)], 1)
     for right in (False, True):
-        got = np.asarray(raycast._rank(v, b, s, g, safe, RES, n, right))
+        got = np.asarray(raycast.crossing_rank(v, b, s, g, safe, RES, n, right))
         want = np.stack([np.searchsorted(np.asarray(lst[i]), np.asarray(v[i]), side="right" if right else "left")
                          for i in range(8)])
         np.testing.assert_array_equal(got, want)

@@ -43,7 +43,7 @@ def compiled():
 
 def _sync(ref, st):
     """Copy the JAX policy's state into the reference (before both take the step)."""
-    ref.static = np.asarray(st.static).copy()
+    ref.static_map = np.asarray(st.static_map).copy()
     ref.expire = np.asarray(st.expire).astype(np.int64)
     ref.marks = np.asarray(st.marks).copy()
     ref.lost, ref.last, ref.stuck, ref.t = int(st.lost), int(st.last), int(st.stuck), int(st.t)
@@ -53,7 +53,7 @@ def run_compare(env, cfg, act, keys, sync=True):
     """Per-step records of both policies on the episodes of ``keys``; without ``sync`` each keeps
     its own state for the whole episode (differences may then accumulate)."""
     step, reset = jax.jit(env.step), jax.jit(env.reset)
-    c = cfg.static
+    c = cfg.shapes
     recs = []
     for key in keys:
         s = reset(key)
@@ -86,7 +86,7 @@ def run_compare(env, cfg, act, keys, sync=True):
                 "pose": pose, "start": ref.start, "humans": int(obs["humans_valid"].sum()),
                 "dynamic_any": bool(np.asarray(info["dynamic"]).any()),
                 # the state each leaves for the next step
-                "state_same": (np.array_equal(np.asarray(st.static), ref.static)
+                "state_same": (np.array_equal(np.asarray(st.static_map), ref.static_map)
                                and np.array_equal(np.asarray(st.expire), ref.expire)
                                and np.array_equal(np.asarray(st.marks), ref.marks)
                                and (int(st.lost), int(st.stuck), int(st.t)) == (ref.lost, ref.stuck, ref.t)),

@@ -83,7 +83,7 @@ def _walk(hyper, steps=6, gone_at=None):
 
 
 def _active_at(st, cfg, xy):
-    cell = np.round(np.asarray(coords.world_to_map(jnp.asarray(xy, jnp.float32), st.start, cfg.static))).astype(int)
+    cell = np.round(np.asarray(coords.world_to_map(jnp.asarray(xy, jnp.float32), st.start, cfg.shapes))).astype(int)
     return bool(np.asarray(dynamic.active(st.expire, st.t - 1))[cell[1], cell[0]])
 
 
@@ -124,6 +124,10 @@ def test_around_cost_against_a_hand_case_and_a_brute_force():
     band = np.isfinite(d)
     want = np.where(band, d[band].max() - np.where(band, d, 0), 0.0)
     np.testing.assert_allclose(got, want, atol=1e-5)
+    # the NumPy reference policy's own implementation agrees
+    from experiments.reference import ReferencePolicy
+
+    np.testing.assert_allclose(ReferencePolicy.around(free), want, atol=1e-9)
 
 
 def test_around_cost_moves_the_short_term_goal_off_a_wall():
@@ -136,7 +140,7 @@ def test_around_cost_moves_the_short_term_goal_off_a_wall():
     half = PCFG.map_cells // 2
     static = np.zeros((PCFG.map_cells,) * 2, bool)
     static[half + 6, half - 30:half + 60] = True  # a wall 0.3 m to the left: inflated, 3 cells away
-    st = st.replace(static=jnp.asarray(static))
+    st = st.replace(static_map=jnp.asarray(static))
     _, _, i_on = ACT(cfg_on, st, obs)
     _, _, i_off = ACT(cfg_off, st, obs)
     assert float(i_off["stg"][1]) == 32.0  # straight ahead, the agent's row
@@ -165,7 +169,7 @@ def test_collision_marks_grow_with_consecutive_blocked_steps(released, widths):
     agent = jnp.array([100.0, 120.0])
     for stuck, w in zip([1, 2, 3, 4], widths):
         width = snm.mark_width(jnp.int32(stuck), jnp.bool_(released))
-        m = np.asarray(snm._mark_collision(jnp.zeros((256, 256), bool), agent, 0.0, width, PCFG, jnp.bool_(released)))
+        m = np.asarray(snm.mark_collision(jnp.zeros((256, 256), bool), agent, 0.0, width, PCFG, jnp.bool_(released)))
         rr, cc = np.nonzero(m)
         assert len(rr) == 2 * w, (stuck, len(rr))
         assert set(cc - 100) == {4, 5}
@@ -200,18 +204,21 @@ def test_released_method_values_and_overrides():
     h = snm.variant_hyper("socialnav_map/released")
     assert (float(h.w_base), float(h.alpha), float(h.fusion_points), float(h.pred_decay)) == (0.1, 0.3, 3.0, 0.0)
     assert bool(h.band_footprint) and bool(h.released_clearing) and bool(h.released_marks) and float(h.around_cost) == 1.0
-    assert snm.variant_static("socialnav_map/released") == {"window_cells": 480, "recentre_every": 10}
+    assert snm.variant_shapes("socialnav_map/released") == {"window_cells": 480, "recentre_every": 10}
     v = snm.variant_hyper("socialnav_map/released/no_history")
     assert not bool(v.history_prediction) and float(v.w_base) == 0.1
     # a user's --set (a Hyper that differs from the defaults) wins over the method's values
     assert float(method_hyper("socialnav_map/released", Hyper(alpha=0.7)).alpha) == 0.7
     assert float(method_hyper("socialnav_map/released", {"alpha": 0.5}).alpha) == 0.5  # exact settings
     assert float(method_hyper("socialnav_map/released", Hyper()).alpha) == 0.3
-    # each departure alone changes one row
+    # each departure alone changes one row of the pinned pre-departures method
+    pre = snm.variant_hyper("socialnav_map/pre_departures")
     for name, (hv, sv) in snm.DEPARTURES.items():
         d = snm.variant_hyper(f"socialnav_map/released_{name}")
-        diff = {k for k in Hyper.__dataclass_fields__ if getattr(d, k) != getattr(Hyper(), k)}
+        diff = {k for k in Hyper.__dataclass_fields__ if getattr(d, k) != getattr(pre, k)}
         assert diff == set(hv), name
+        shapes = snm.variant_shapes(f"socialnav_map/released_{name}")
+        assert {k for k, v in shapes.items() if snm.variant_shapes("socialnav_map/pre_departures")[k] != v} == set(sv)
 
 
 def test_bad_values_of_the_new_options_are_refused_by_name():
@@ -250,8 +257,8 @@ def test_departures_tables_recompute_from_the_runs(tmp_path):
     a, b = rng.random(50), rng.random(50)
     d = stats.paired(a, b, seed_of)
     doc = {"episodes": 50, "seeds": [0], "methods": {
-        "socialnav_map": {k: {"mean": 0.5} for k in ("SR", "H_Coll", "Final")},
-        "socialnav_map/released_fusion": {"paired_vs": {"socialnav_map": {k: d for k in ("SR", "H_Coll", "Final")}}}}}
+        departures.REF: {k: {"mean": 0.5} for k in ("SR", "H_Coll", "Final")},
+        "socialnav_map/released_fusion": {"paired_vs": {departures.REF: {k: d for k in ("SR", "H_Coll", "Final")}}}}}
     table = departures.method_table(doc)
     line = [ln for ln in table.splitlines() if ln.startswith("| fusion |")][0]
     want = f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}]"
@@ -276,25 +283,30 @@ def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
     """`snmap departures --table-only` pairs the methods whose points are all there and runs none."""
     from experiments import departures, stats
     from experiments.cli import build_parser
-    from experiments.evaluate import EXTRA, build_env, fingerprint
+    from experiments.flags import build_env
+    from experiments.points import fingerprint, method_digest, point_path
+    from experiments.stats import EXTRA
     from sncore.config import parse_set
 
     args = build_parser().parse_args(["departures", "--part", "method", "--table-only", "--episodes", "5",
                                       "--out", str(tmp_path)])
-    fp = fingerprint(build_env(args), 5, parse_set([]))
+    env = build_env(args)
+    fp = fingerprint(env, 5, parse_set([]))
     rng = np.random.default_rng(2)
     vals = {}
     (tmp_path / "points").mkdir()
-    for m in ("socialnav_map", "socialnav_map/released_marks"):
+    for m in (departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion"):
         vals[m] = {k: rng.random(5) for k in stats.METRICS + EXTRA}
-        np.savez(tmp_path / "points" / f"{m.replace('/', '_')}-seed0-{fp}.npz",
+        # the fusion point under another method's digest: never read as fusion's
+        dg = method_digest(env, m if m != "socialnav_map/released_fusion" else "socialnav_map/released_marks", parse_set([]))
+        np.savez(point_path(tmp_path / "points", m, 0, fp + dg),
                  **{f"m_{k}": v for k, v in vals[m].items()}, r_ok=np.ones(5, bool), r_redraws=np.zeros(5, int))
     assert departures.run(args) == 0
     table = (tmp_path / "departures.md").read_text()
-    d = stats.paired(vals["socialnav_map/released_marks"]["Final"], vals["socialnav_map"]["Final"], np.zeros(5))
+    d = stats.paired(vals["socialnav_map/released_marks"]["Final"], vals[departures.REF]["Final"], np.zeros(5))
     line = [ln for ln in table.splitlines() if ln.startswith("| marks |")][0]
-    assert line.endswith(f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}] |")
-    assert "| fusion |" not in table  # not finished: no row
+    assert line.split(" | ")[6] == f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}]"
+    assert "| fusion |" not in table  # not finished (its file is another method's): no row
 
 
 def test_without_fusion_the_band_covers_both_trajectories_alike():

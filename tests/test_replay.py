@@ -32,7 +32,7 @@ def replay_env(tmp_path_factory):
 def test_the_area_is_the_tracks_bounding_box_with_walls(replay_env):
     env, _ = replay_env
     assert env.cfg.scene.size_m == pytest.approx(11.0 + 2 * 1.0)  # x span 11 m plus 1 m each side
-    occ = np.asarray(env.fixed) > 0
+    occ = np.asarray(env.fixed_heights) > 0
     assert occ[:2].all() and occ[:, -2:].all() and not occ[2:-2, 2:-2].any()
 
 
@@ -81,8 +81,8 @@ def test_absent_pedestrians_are_not_observed_and_cannot_be_hit(replay_env):
     sim = s.pipeline_state
     ep = sim.ep.replace(human_valid=jnp.array([True, False, False]))
     on_robot = sim.humans.replace(xy=sim.humans.xy.at[0].set(sim.pose[:2]))
-    assert float(env._human_dist(sim.pose[:2], on_robot.replace(present=jnp.array([True, False, False])), ep)) == 0.0
-    assert float(env._human_dist(sim.pose[:2], on_robot.replace(present=jnp.zeros(3, bool)), ep)) == np.inf
+    assert float(env.human_distance(sim.pose[:2], on_robot.replace(present=jnp.array([True, False, False])), ep)) == 0.0
+    assert float(env.human_distance(sim.pose[:2], on_robot.replace(present=jnp.zeros(3, bool)), ep)) == np.inf
 
 
 def test_evaluate_runs_on_a_replayed_crowd(tmp_path):

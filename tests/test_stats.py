@@ -51,3 +51,18 @@ def test_paired_difference_hand_case_with_a_known_p_value():
     assert same["p"] == 1.0 and same["mean"] == 0.0 and same["ci95"] == [0.0, 0.0]
     shifted = stats.paired(b + 0.1, b, np.zeros(n, int))  # a constant difference: certain
     assert shifted["p"] == 0.0 and shifted["mean"] == pytest.approx(0.1)
+    exact = stats.paired(np.full(n, 0.5), np.full(n, 0.25), np.zeros(n, int))  # exactly constant: se 0
+    assert exact["p"] == 0.0 and exact["ci95"] == [0.25, 0.25]
+    # the interval is the 2.5th and 97.5th percentile of the within-seed bootstrap, exactly
+    boot = stats.bootstrap_means(a - b, np.zeros(n, int))
+    assert d["boot95"] == [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
+
+
+def test_paired_difference_of_one_and_two_episodes():
+    """One episode: no spread to estimate, so the interval is the point (never NaN); two episodes:
+    the sample sd with ddof 1."""
+    one = stats.paired([0.75], [0.25], [0])
+    assert one["mean"] == 0.5 and one["ci95"] == [0.5, 0.5] and one["p"] == 0.0
+    two = stats.paired([1.0, 0.0], [0.0, 0.0], [0, 0])  # differences 1, 0: sd sqrt(0.5), se 0.5
+    assert two["ci95"] == pytest.approx([0.5 - 1.96 * 0.5, 0.5 + 1.96 * 0.5])
+    assert two["p"] == pytest.approx(math.erfc(1.0 / math.sqrt(2.0)))

@@ -9,17 +9,12 @@ import math
 
 import jax.numpy as jnp
 
-from envs.baselines import Policy
-from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap
+from envs.policy import Policy
+from envs.geometry import cell_of, wrap_angle
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 from sncore.eikonal import distance_field
 
 __all__ = ["astar", "make", "path_field", "path_target"]
-
-
-def _cell(pose, res, shape):
-    c = jnp.clip(jnp.round(pose[0] / res).astype(jnp.int32), 0, shape[1] - 1)
-    r = jnp.clip(jnp.round(pose[1] / res).astype(jnp.int32), 0, shape[0] - 1)
-    return r, c
 
 
 def _lookahead(field, r, c, n: int):
@@ -47,7 +42,7 @@ def path_target(field, pose, goal, res: float, lookahead_m: float = 0.4):
     """The point ``lookahead_m`` down the path from the robot (m), the goal itself when closer
     than twice that; and whether the robot's cell is cut off from the goal."""
     n = max(1, int(round(lookahead_m / res)))
-    r, c = _cell(pose, res, field.shape)
+    r, c = cell_of(pose[:2], res, field.shape)
     sr, sc = _lookahead(field, r, c, n)
     stg = jnp.array([sc, sr], jnp.float32) * res
     dist = jnp.linalg.norm(goal - pose[:2])
@@ -74,14 +69,14 @@ def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_d
         field = st["field"]
         stg, _ = path_target(field, pose, goal, res, lookahead_m)
         dist = jnp.linalg.norm(goal - pose[:2])
-        err = _wrap(jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0]) - pose[2])
+        err = wrap_angle(jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0]) - pose[2])
         turn = jnp.where(err > 0, LEFT, RIGHT)
         # after a blocked step, turn (toward the path) instead of pushing into the wall again
         a = jnp.where((jnp.abs(err) < tol) & ~obs["blocked"], FORWARD, turn)
         alt = st["alt"]
         if forced_forward:
             a = jnp.where(alt >= 3, FORWARD, a)
-        r, c = _cell(pose, res, field.shape)
+        r, c = cell_of(pose[:2], res, field.shape)
         no_path = sim.ep.goal_field[r, c] > 5e5
         a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a).astype(jnp.int32)
         is_turn = (a == LEFT) | (a == RIGHT)

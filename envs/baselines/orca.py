@@ -21,9 +21,10 @@ import math
 import jax
 import jax.numpy as jnp
 
-from envs.baselines import Policy
+from envs.policy import Policy
 from envs.baselines.astar import path_field, path_target
-from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap
+from envs.geometry import wrap_angle
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 
 __all__ = ["ORCAConfig", "linear_program2", "linear_program3", "make", "orca", "orca_lines", "solve"]
 
@@ -210,7 +211,7 @@ def orca(res: float, robot_radius: float, human_radius: float, max_speed: float,
         speed = jnp.linalg.norm(v)
         moving = speed >= cfg.min_speed_frac * max_speed
         aim = jnp.where(moving, jnp.arctan2(v[1], v[0]), jnp.arctan2(to[1], to[0]))
-        err = _wrap(aim - pose[2])
+        err = wrap_angle(aim - pose[2])
         turn = jnp.where(err > 0, LEFT, RIGHT)
         a = jnp.where(moving & (jnp.abs(err) < tol) & ~obs["blocked"], FORWARD, turn)
         a = jnp.where((dist_goal <= success_m * 0.9) | no_path, STOP, a)

@@ -19,9 +19,10 @@ import math
 
 import jax.numpy as jnp
 
-from envs.baselines import Policy
+from envs.policy import Policy
 from envs.baselines.astar import path_field, path_target
-from envs.env import FORWARD, LEFT, RIGHT, STOP, _wrap
+from envs.geometry import wrap_angle
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 
 __all__ = ["blend_heading", "make", "orca_falcon"]
 
@@ -58,7 +59,7 @@ def orca_falcon(res: float, robot_radius: float, step_m: float, turn_deg: float,
         path_heading = jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0])
         target, _ = blend_heading(pose, st["last"] == FORWARD, hxy, hxy - st["prev_h"], sim.ep.human_valid & sim.humans.present,
                                   path_heading, step_m)
-        err = _wrap(target - pose[2])
+        err = wrap_angle(target - pose[2])
         a = jnp.where(jnp.abs(err) < tol, FORWARD, jnp.where(err > 0, LEFT, RIGHT))
         dist = jnp.linalg.norm(goal - pose[:2])
         a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a).astype(jnp.int32)

@@ -33,9 +33,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from envs.baselines import Policy, static_fn
-from envs.config import _check
-from envs.env import SocialNavEnv, _wrap
+from envs.policy import Policy, static_fn
+from envs.config import check_range
+from envs.env import SocialNavEnv
+from envs.geometry import wrap_angle
 from envs.raycast import render_depth
 
 with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Failed to import warp"
@@ -48,8 +49,9 @@ __all__ = [
     "features",
     "load_params",
     "make",
+    "flat_params",
     "make_networks",
-    "save_params",
+    "params_template",
 ]
 
 DEFAULT_PARAMS = os.path.join(os.path.dirname(__file__), "..", "data", "ppo")
@@ -72,13 +74,13 @@ class PPOConfig:
     step_cost: float = 0.01
 
     def __post_init__(self):
-        _check("ppo.depth_w", self.depth_w, 2, 160)
-        _check("ppo.depth_h", self.depth_h, 1, 120)
-        _check("ppo.n_near", self.n_near, 1, 16)
+        check_range("ppo.depth_w", self.depth_w, 2, 160)
+        check_range("ppo.depth_h", self.depth_h, 1, 120)
+        check_range("ppo.n_near", self.n_near, 1, 16)
         if not self.hidden or any((not isinstance(h, int)) or h < 1 or h > 1024 for h in self.hidden):
             raise ValueError(f"ppo.hidden must be 1-8 layer widths in [1, 1024]; got {self.hidden!r}")
         for f in ("success_bonus", "collision_penalty", "stop_penalty", "psc_penalty", "bump_penalty", "step_cost"):
-            _check(f"ppo.{f}", getattr(self, f), 0.0, 100.0)
+            check_range(f"ppo.{f}", getattr(self, f), 0.0, 100.0)
 
     @property
     def obs_size(self) -> int:
@@ -111,7 +113,7 @@ def features(pcfg: PPOConfig, env: SocialNavEnv, sim, humans_valid):
     d = jnp.where(depth > 0, depth / cam.max_depth_m, 1.0).ravel()
     rel = ep.goal - sim.pose[:2]
     dist = jnp.linalg.norm(rel)
-    bearing = _wrap(jnp.arctan2(rel[1], rel[0]) - sim.pose[2])
+    bearing = wrap_angle(jnp.arctan2(rel[1], rel[0]) - sim.pose[2])
     parts = [d, jnp.array([dist / 10.0, jnp.cos(bearing), jnp.sin(bearing), sim.blocked.astype(jnp.float32)])]
     if pcfg.proximity:
         c, s = jnp.cos(sim.pose[2]), jnp.sin(sim.pose[2])
@@ -181,7 +183,7 @@ class PPOEnv(Env):
         progress = _geodesic_m(self.env, sim) - _geodesic_m(self.env, new)
         success = self.env.success(new).astype(jnp.float32)
         collision = new.collided.astype(jnp.float32)
-        dmin = self.env._human_dist(new.pose[:2], new.humans, new.ep)
+        dmin = self.env.human_distance(new.pose[:2], new.humans, new.ep)
         intr = (dmin < self.env.cfg.psc_m).astype(jnp.float32)
         wrong_stop = (new.stopped & ~sim.done).astype(jnp.float32) * (1.0 - success)
         reward = (progress + p.success_bonus * success - p.collision_penalty * collision - p.stop_penalty * wrong_stop
@@ -203,27 +205,14 @@ def make_networks(pcfg: PPOConfig):
         distribution_type="normal")
 
 
-def _flat(tree) -> dict:
+def flat_params(tree) -> dict:
+    """{leaf path: array} of a params pytree (the arrays of a ``params.npz``)."""
     leaves = jax.tree_util.tree_flatten_with_path(tree)[0]
     return {jax.tree_util.keystr(k): np.asarray(v) for k, v in leaves}
 
 
-def save_params(out_dir: str, pcfg: PPOConfig, params, meta: dict | None = None) -> None:
-    """``params`` = (normalizer, policy) as brax returns them; written as ``params.npz`` (plain
-    arrays, one per leaf, named by its path; no pickle) and ``config.json``; atomically."""
-    os.makedirs(out_dir, exist_ok=True)
-    arrays = _flat({"normalizer": params[0], "policy": params[1]})
-    tmp = os.path.join(out_dir, "params.tmp.npz")
-    np.savez(tmp, **arrays)
-    os.replace(tmp, os.path.join(out_dir, "params.npz"))
-    doc = {"ppo": pcfg.to_json(), **(meta or {})}
-    tmpj = os.path.join(out_dir, "config.json.tmp")
-    with open(tmpj, "w") as f:
-        json.dump(doc, f, indent=1)
-    os.replace(tmpj, os.path.join(out_dir, "config.json"))
-
-
-def _template(pcfg: PPOConfig):
+def params_template(pcfg: PPOConfig):
+    """(networks, a (normalizer, policy) params pytree of the right shapes) for ``pcfg``."""
     from brax.training.acme import running_statistics, specs
 
     nets = make_networks(pcfg)
@@ -239,7 +228,7 @@ def load_params(path: str):
         raise ValueError(f"--params {path!r}: expected config.json and params.npz from `snmap train-ppo`")
     with open(cfg_file) as f:
         pcfg = PPOConfig.from_json(json.load(f)["ppo"])
-    nets, tmpl = _template(pcfg)
+    nets, tmpl = params_template(pcfg)
     with np.load(npz) as z:
         stored = dict(z)
     leaves, treedef = jax.tree_util.tree_flatten_with_path(tmpl)
@@ -291,6 +280,6 @@ def training_env(env: SocialNavEnv, pcfg: PPOConfig) -> PPOEnv:
     """A copy of ``env`` whose own camera is the policy's (so its ``observe`` is cheap) wrapped
     as a ``PPOEnv``."""
     cfg = dataclasses.replace(env.cfg, camera=pcfg.camera(env.cfg.camera))
-    base = SocialNavEnv(cfg, None if env.fixed is None or env.replay is not None else np.asarray(env.fixed))
+    base = SocialNavEnv(cfg, None if env.fixed_heights is None or env.replay is not None else np.asarray(env.fixed_heights))
     return PPOEnv(base, pcfg)
 

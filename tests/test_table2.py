@@ -1,0 +1,91 @@
+"""Table II from an ablation's per-episode results: pairing, verdicts and the written files."""
+
+import json
+
+import numpy as np
+import pytest
+
+from experiments import stats, table2
+
+COLS = ["SR", "SPL", "PSC", "H_Coll", "Final"]
+
+
+def _csv(finals: dict, n=40, seeds=(0, 1)):
+    """An episodes.csv whose Final per (method, seed, episode) is finals[method](rng); other metrics 0."""
+    lines = ["method,seed,episode," + ",".join(COLS)]
+    for m, f in finals.items():
+        rng = np.random.default_rng(abs(hash(m)) % 2**32)
+        for s in seeds:
+            for e in range(n):
+                lines.append(f"{m},{s},{e},0,0,0,0,{f(rng, s, e):.6g}")
+    return "\n".join(lines) + "\n"
+
+
+def test_verdict_rule():
+    res = lambda m, lo, hi: {"mean": m, "ci95": [lo, hi]}  # noqa: E731
+    assert table2.verdict(res(-0.02, -0.03, -0.01), -2.06) == "reproduces"
+    assert table2.verdict(res(0.02, 0.01, 0.03), -2.06) == "contradicts"
+    assert table2.verdict(res(-0.02, -0.03, 0.001), -2.06) == "unresolved"
+    assert table2.paper_diff("no_orientation") == pytest.approx(55.94 - 61.21)
+
+
+def test_report_pairs_each_variant_with_its_own_full_method_on_common_episodes():
+    base = lambda rng, s, e: 0.5 + 0.01 * e  # noqa: E731
+    finals = {"socialnav_map": base,
+              "socialnav_map/no_intermediate_goal": lambda rng, s, e: base(rng, s, e) - 0.05,  # reproduces
+              "socialnav_map/no_history": lambda rng, s, e: base(rng, s, e) + 0.05,  # contradicts
+              "socialnav_map/no_orientation": lambda rng, s, e: base(rng, s, e) + rng.normal(0, 0.3),  # unresolved
+              "socialnav_map/no_fusion": lambda rng, s, e: base(rng, s, e) - 0.01 * (e % 3),
+              "socialnav_map/no_dynamic_obstacles": lambda rng, s, e: base(rng, s, e) - 0.2}
+    text = _csv(finals)
+    # an extra episode held by the full method alone is left out of every pair
+    text += "socialnav_map,0,99,0,0,0,0,0.9\n"
+    rep = table2.report(text, ["socialnav_map", "socialnav_map/released"])
+    assert list(rep) == ["socialnav_map"]  # the released rows are not in the CSV
+    r = rep["socialnav_map"]
+    assert r["episodes"] == 80 and r["seeds"] == [0, 1]
+    v = {row: r["rows"][row]["verdict"] for row in table2.ROWS}
+    assert v["no_intermediate_goal"] == "reproduces" and v["no_history"] == "contradicts"
+    assert v["no_orientation"] == "unresolved" and v["no_dynamic_obstacles"] == "reproduces"
+    # recomputed independently: the paired difference over the 80 common episodes
+    e = np.arange(40)
+    a = np.concatenate([0.5 + 0.01 * e - 0.01 * (e % 3)] * 2)
+    b = np.concatenate([0.5 + 0.01 * e] * 2)
+    d = stats.paired(np.array([float(f"{x:.6g}") for x in a]), np.array([float(f"{x:.6g}") for x in b]),
+                     np.repeat([0, 1], 40))
+    got = r["rows"]["no_fusion"]["paired"]["Final"]
+    assert got["mean"] == pytest.approx(d["mean"]) and got["ci95"] == pytest.approx(d["ci95"])
+    assert r["rows"]["full"]["summary"]["Final"]["mean"] == pytest.approx(float(np.mean(b)), abs=1e-6)
+    md = table2.markdown(rep)
+    line = [ln for ln in md.splitlines() if ln.startswith("| w/o Trajectory Fusion |")][0]
+    assert f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}]" in line
+    assert "| 57.73 |" in line and line.rstrip(" |").endswith(v["no_fusion"])
+    tex = table2.latex(rep)
+    assert tex.count(r"\\") >= 7 and "61.21" in tex
+
+
+def test_ablation_command_writes_table2_from_the_csv(tmp_path, monkeypatch):
+    """``snmap ablation`` rewrites table.md / table.tex as Table II and adds the report to
+    results.json, computed from the episodes.csv the evaluation wrote (stubbed here)."""
+    from experiments import ablation, evaluate
+    from experiments.cli import build_parser
+
+    finals = {m: (lambda k: lambda rng, s, e: 0.5 + 0.01 * ((e * 7 + k) % 5))(k)
+              for k, m in enumerate(ablation.methods_of("socialnav_map"))}
+
+    def fake_run_evaluation(args, methods, label=""):
+        assert methods == ablation.methods_of("socialnav_map") and args.paired_with == "socialnav_map"
+        (tmp_path / "episodes.csv").write_text(_csv(finals, n=10, seeds=(0,)))
+        summ = {"mean": 0.5, "boot95": [0.4, 0.6]}
+        return {"episodes": 10, "seeds": [0], "preset": "socialnav_map",
+                "methods": {m: {k: summ for k in COLS} for m in methods}}
+
+    monkeypatch.setattr(evaluate, "run_evaluation", fake_run_evaluation)
+    args = build_parser().parse_args(["ablation", "--episodes", "10", "--out", str(tmp_path)])
+    assert ablation.run(args) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert set(doc["table2"]["socialnav_map"]["rows"]) == {"full", *table2.ROWS}
+    assert (tmp_path / "table.md").read_text() == table2.markdown(table2.report((tmp_path / "episodes.csv").read_text(), ["socialnav_map"]))
+    assert (tmp_path / "table2.png").stat().st_size > 1000 and "Trajectory Fusion" in (tmp_path / "table.tex").read_text()
+    with pytest.raises(ValueError, match="--method must list full methods"):
+        ablation.run(build_parser().parse_args(["ablation", "--method", "astar", "--out", str(tmp_path)]))

@@ -115,18 +115,19 @@ class Hyper:
 
     r_human: float = 0.25  # m, disk around current and predicted human positions
     alpha: float = 0.5  # fusion decay: w_hist_k = w_base * alpha^k (paper's best)
-    w_base: float = 1.0  # not given by the paper; 1.0 lets history lead the first steps
+    w_base: float = 0.1  # not given by the paper: the released value (docs/design.md, "Departures")
     t_decay: float = 5.0  # steps a dynamic disk lives
     d_step: float = 0.05  # m per predicted step along the heading (0.5 m over 10 steps)
     pred_width: float = 0.25  # m, disk radius around predicted points
-    # Departures from the released code (docs/design.md, "Departures"): each switch or value below
-    # selects the released program's choice; the defaults are snmap's.
-    fusion_points: float = 100.0  # predicted points blended (k <= fusion_points; all by default); later ones orientation only (released: 3)
-    pred_decay: float = -1.0  # steps a predicted disk lives; -1: t_decay, as the current positions' (released: 0, rebuilt every step)
-    band_footprint: bool = False  # released footprint: lateral samples -0.15..+0.10 m, weighted, disk(3) / disk(1) cells
-    around_cost: float = 0.0  # weight of the released "around" cost added to the field near obstacles (released: 1)
-    released_clearing: bool = False  # clear cells explored and not within a 3x3 of an obstacle hit (released)
-    released_marks: bool = False  # collision marks 2 cells long, width 1 growing by 2 per stuck step up to 5 (released)
+    # Departures from the released code (docs/design.md, "Departures"): each value below is chosen
+    # from the paper's text where it speaks, else from the released program, unless measured
+    # otherwise; socialnav_map/pre_departures keeps snmap's values from before they were measured.
+    fusion_points: float = 3.0  # predicted points blended (k <= fusion_points), later ones orientation only (released; 100: all)
+    pred_decay: float = -1.0  # steps a predicted disk lives; -1: t_decay, the paper's T_decay (released: 0, rebuilt every step)
+    band_footprint: bool = False  # released footprint: lateral samples -0.15..+0.10 m, weighted, disk(3) / disk(1) cells (the paper: a 0.25 m width)
+    around_cost: float = 1.0  # weight of the released "around" cost added to the field near obstacles (0: FMM alone)
+    released_clearing: bool = True  # clear cells hit and not within a 3x3 of an obstacle hit (released; False: floor-only cells)
+    released_marks: bool = True  # collision marks 2 cells long, width 1 growing by 2 per stuck step up to 5 (released; False: 3 x (3-9))
     dilation: float = 3.0  # cells, robot footprint for the planner
     goal_dilation: float = 2.0  # cells
     intermediate_goal: bool = True

@@ -66,3 +66,18 @@ def test_paired_difference_of_one_and_two_episodes():
     two = stats.paired([1.0, 0.0], [0.0, 0.0], [0, 0])  # differences 1, 0: sd sqrt(0.5), se 0.5
     assert two["ci95"] == pytest.approx([0.5 - 1.96 * 0.5, 0.5 + 1.96 * 0.5])
     assert two["p"] == pytest.approx(math.erfc(1.0 / math.sqrt(2.0)))
+
+
+def test_summarise_of_one_and_two_episodes_and_seeds():
+    """One episode: std 0 and the interval the point (never NaN); two: ddof 1. One seed: seed_std
+    0; two seeds: the sample sd of their means. The bootstrap interval is its 2.5 / 97.5 percentile."""
+    one = stats.summarise([0.5], [0])
+    assert one["std"] == 0.0 and one["ci95"] == [0.5, 0.5] and one["seed_std"] == 0.0
+    two = stats.summarise([1.0, 0.0], [0, 0])
+    assert two["std"] == pytest.approx(math.sqrt(0.5))
+    assert two["ci95"] == pytest.approx([0.5 - 1.96 * math.sqrt(0.5) / math.sqrt(2), 0.5 + 1.96 * math.sqrt(0.5) / math.sqrt(2)])
+    seeds = stats.summarise([1.0, 1.0, 0.0, 0.0], [0, 0, 1, 1])
+    assert seeds["seed_means"] == [1.0, 0.0] and seeds["seed_std"] == pytest.approx(math.sqrt(0.5))
+    x, seed_of = np.random.default_rng(1).random(50), np.zeros(50, int)
+    boot = stats.bootstrap_means(x, seed_of)
+    assert stats.summarise(x, seed_of)["boot95"] == [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]

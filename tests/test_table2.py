@@ -27,6 +27,11 @@ def test_verdict_rule():
     assert table2.verdict(res(0.02, 0.01, 0.03), -2.06) == "contradicts"
     assert table2.verdict(res(-0.02, -0.03, 0.001), -2.06) == "unresolved"
     assert table2.paper_diff("no_orientation") == pytest.approx(55.94 - 61.21)
+    # an interval that touches 0 holds it; a paper difference of 0 has no sign to reproduce
+    assert table2.verdict(res(0.02, 0.0, 0.04), 1.0) == "unresolved"
+    assert table2.verdict(res(-0.02, -0.04, 0.0), -1.0) == "unresolved"
+    assert table2.verdict(res(0.02, 0.01, 0.03), 0.0) == "unresolved"
+    assert table2.verdict(res(0.02, 0.01, 0.03), 0.5) == "reproduces"
 
 
 def test_report_pairs_each_variant_with_its_own_full_method_on_common_episodes():
@@ -40,8 +45,10 @@ def test_report_pairs_each_variant_with_its_own_full_method_on_common_episodes()
     text = _csv(finals)
     # an extra episode held by the full method alone is left out of every pair
     text += "socialnav_map,0,99,0,0,0,0,0.9\n"
-    rep = table2.report(text, ["socialnav_map", "socialnav_map/released"])
-    assert list(rep) == ["socialnav_map"]  # the released rows are not in the CSV
+    rep = table2.report(text, ["socialnav_map/released", "socialnav_map"])
+    assert list(rep) == ["socialnav_map"]  # the released rows are not in the CSV: skipped, not the end
+    assert rep["socialnav_map"]["rows"]["full"]["method"] == "socialnav_map"
+    assert rep["socialnav_map"]["rows"]["no_fusion"]["method"] == "socialnav_map/no_fusion"
     r = rep["socialnav_map"]
     assert r["episodes"] == 80 and r["seeds"] == [0, 1]
     v = {row: r["rows"][row]["verdict"] for row in table2.ROWS}

@@ -95,6 +95,10 @@ class HumanConfig:
     # direction plus a push of 8 v exp(-d^2 / 8) away from every human within 2 m in front of it
     # (cos > 0.5), at its own speed; nothing stops two bodies overlapping.
     avoidance: str = "block"
+    # chance an episode starts with human 0 inside the robot's footprint (its centre within 0.2 m
+    # of the robot's, so the first step counts a collision); the released benchmark's episodes
+    # do this about 7% of the time
+    start_in_footprint: float = 0.0
     route_res_m: float = 0.10  # grid of the humans' route fields
 
     def __post_init__(self):
@@ -118,6 +122,7 @@ class HumanConfig:
         check_range("humans.area_per_human_m2", self.area_per_human_m2, 1.0, 1000.0)
         check_range("humans.on_path_prob", self.on_path_prob, 0.0, 1.0)
         check_range("humans.route_res_m", self.route_res_m, 0.05, 0.5)
+        check_range("humans.start_in_footprint", self.start_in_footprint, 0.0, 1.0)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -207,10 +207,11 @@ class SocialNavEnv(Env):
         padded = jnp.pad(occ, half, constant_values=True)
         free = ~jax.lax.dynamic_slice(padded, (pr, pc), (P, P))  # patch centred on the robot's cell
         src = jnp.zeros((P, P), bool).at[half, half].set(True)
-        field = distance_field(free | src, src)
         tr = jnp.round(targets[:, 1] / self.res).astype(jnp.int32) - pr + half
         tc = jnp.round(targets[:, 0] / self.res).astype(jnp.int32) - pc + half
         inside = (tr >= 0) & (tr < P) & (tc >= 0) & (tc < P)
+        # solved only when a target out of sight lies on the patch (the others read d or inf)
+        field = distance_field(free | src, src, enabled=jnp.any(inside & ~sight))
         g = field[jnp.clip(tr, 0, P - 1), jnp.clip(tc, 0, P - 1)]  # cells
         g = jnp.where(inside & (g < 0.5 * UNREACHABLE), jnp.maximum(g * self.res, d), jnp.inf)
         return jnp.where(sight, d, g)

@@ -118,6 +118,16 @@ def sample_episode(key, heights, cfg_env, res: float):
 
     taken0 = jnp.full((N, 2), 1e6, jnp.float32)
     _, (cells, hok) = jax.lax.scan(one_human, taken0, jax.random.split(k_h, N))  # cells [N, K, 2]
+    if hc.start_in_footprint > 0:
+        # The released benchmark starts some episodes with a person inside the robot's footprint
+        # (about 7%): human 0 then starts on a cell within 0.2 m of the robot's centre, deep
+        # enough that the first step's test counts the contact whatever either does. Its own key,
+        # so the other draws are those of the option switched off.
+        k_o1, k_o2 = jax.random.split(jax.random.fold_in(k_h, 2))
+        inside = comp & (jnp.linalg.norm(cpos - start[None, None, :2], axis=-1) <= 0.2)
+        r0, c0, ok0 = random_cell(k_o2, inside)
+        take = jax.random.bernoulli(k_o1, hc.start_in_footprint) & ok0 & valid[0]
+        cells = cells.at[0, 0].set(jnp.where(take, jnp.array([r0, c0]), cells[0, 0]))
     srcs = (cyy[None, None] == cells[..., 0, None, None]) & (cxx[None, None] == cells[..., 1, None, None])
     # route fields of the humans the episode uses (an unused human's never moves it: not solved)
     fields = jax.vmap(lambda sm, on: jax.vmap(lambda x: distance_field(cw, x, enabled=on))(sm))(srcs, valid)  # [N, K, h, w]

@@ -10,8 +10,10 @@ read it there; SocialNav-Map reads only ``obs``), ``action`` an int32 code of ``
 ``explain`` (optional) is ``act`` that also returns what a renderer may draw:
 ``explain(params, pstate, obs, sim) -> (pstate, action, drawables)`` with ``drawables`` a dict of
 arrays in world coordinates (metres) and in the method's own map (``DRAWABLES`` lists the keys
-``snmap render`` reads; a method returns those it has). ``init`` and ``act`` are jitted inside the
-pool, so they must be wrapped (``static_fn``) when they close over configuration.
+``snmap render`` reads; a method returns those it has). ``summary`` (optional) is
+``summary(pstate) -> {name: scalar}``, read when an episode ends and returned among its results.
+``init``, ``act`` and ``summary`` are jitted inside the pool, so they must be wrapped
+(``static_fn``) when they close over configuration.
 """
 
 from __future__ import annotations
@@ -43,6 +45,9 @@ class Policy(NamedTuple):
     # (the same episodes without rendering the camera, most of a simulator step's cost)
     reads_depth: bool = True
     explain: Callable | None = None
+    # optional: summary(pstate) -> {name: scalar} read when an episode ends and returned with its
+    # results (what a composite policy counts, e.g. ``experiments.mechanism``)
+    summary: Callable | None = None
 
 
 class static_fn:

@@ -77,7 +77,7 @@ def humans_pose(sim):
     return jnp.concatenate([sim.humans.xy, sim.humans.heading[:, None]], -1)
 
 
-def _result(env, sim, redraws, rec):
+def _result(env, sim, redraws, rec, summary=None, pstate=None):
     res = {"success": env.success(sim), "collided": sim.collided, "geodesic_m": sim.ep.geodesic_m,
            "path_m": sim.path_m, "steps": sim.t, "psc_steps": sim.psc_steps,
            "has_humans": jnp.any(sim.ep.human_valid), "min_human_m": sim.min_human_m,
@@ -88,6 +88,8 @@ def _result(env, sim, redraws, rec):
         res["goal"] = sim.ep.goal
         res["human_valid"] = sim.ep.human_valid
         res["occupancy"] = sim.ep.heights > 0
+    if summary is not None:
+        res.update({f"summary_{k}": v for k, v in summary(pstate).items()})
     return res
 
 
@@ -129,7 +131,8 @@ def _device_program(env, policy, record: bool, n_slots: int):
         E = keys.shape[0]
         proto = jax.eval_shape(lambda: new_slot(params, keys[0], 0, False))
         slots = jax.tree_util.tree_map(lambda x: jnp.zeros((n_slots,) + x.shape, x.dtype), proto)
-        res = jax.eval_shape(lambda s: _result(env, s.state.pipeline_state, s.redraws, s.rec), proto)
+        res = jax.eval_shape(lambda s: _result(env, s.state.pipeline_state, s.redraws, s.rec, policy.summary,
+                                               s.pstate), proto)
         out = jax.tree_util.tree_map(lambda x: jnp.zeros((E,) + x.shape, x.dtype), res)
         z = jnp.zeros((1,), jnp.int32)
         return _Carry(slots=slots, out=out, next=z, done=z, t=z)
@@ -157,7 +160,7 @@ def _device_program(env, policy, record: bool, n_slots: int):
                                      lambda sl: sl, slots)
                 s = tm(lambda x: x[i], slots)
                 fin = act & s.state.pipeline_state.done
-                res = _result(env, s.state.pipeline_state, s.redraws, s.rec)
+                res = _result(env, s.state.pipeline_state, s.redraws, s.rec, policy.summary, s.pstate)
                 out = tm(lambda o, r: o.at[jnp.where(fin, s.idx, E)].set(r, mode="drop"), out, res)
                 # a slot that just finished, or one still empty, takes the next pending episode
                 take = (fin | ~act) & (nxt < n_valid)
@@ -177,12 +180,12 @@ def _device_program(env, policy, record: bool, n_slots: int):
 
 
 @functools.lru_cache(maxsize=16)
-def compiled_programs(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int):
-    """The jitted (init, segment) programs of the pool for a policy's init/act, cached so that runs
-    with equal arguments (hashable ``static_fn`` wrappers) share them."""
+def compiled_programs(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int, summary_fn=None):
+    """The jitted (init, segment) programs of the pool for a policy's init/act (and summary), cached
+    so that runs with equal arguments (hashable ``static_fn`` wrappers) share them."""
     from envs.policy import Policy
 
-    init, segment = _device_program(env, Policy(init_fn, act_fn), record, n_slots)
+    init, segment = _device_program(env, Policy(init_fn, act_fn, summary=summary_fn), record, n_slots)
     init_d = lambda k, n, p: init(k, n[0], p)  # noqa: E731
     seg_d = lambda c, k, n, p, s: segment(c, k, n[0], p, s)  # noqa: E731
     if n_dev == 1:
@@ -208,7 +211,9 @@ def _layout(E: int, slots: int, devices: int | None):
 def _programs(env, policy, record, s_loc, n_dev):
     if not policy.reads_depth:
         env = env.without_depth()
-    return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev)
+    if policy.summary is None:  # (the common call, as the test of a broken pool replaces it)
+        return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev)
+    return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev, policy.summary)
 
 
 def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devices: int | None = None,
@@ -224,7 +229,8 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
       on_progress: called with the number of finished episodes after each segment.
 
     Returns a dict of arrays [E, ...] (success, collided, geodesic_m, path_m, steps, psc_steps,
-    has_humans, min_human_m, bumps, ok, redraws) plus ``metrics`` (``episode_metrics``).
+    has_humans, min_human_m, bumps, ok, redraws), ``summary_<name>`` for each value a policy's
+    ``summary`` returns, plus ``metrics`` (``episode_metrics``).
     """
     keys = jnp.asarray(keys)
     E = int(keys.shape[0])

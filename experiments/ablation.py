@@ -87,9 +87,21 @@ def run(args) -> int:
     args.paired_with = fulls[0]
     check_common(args, methods)
     doc = run_evaluation(args, methods, label="ablation")
+    mech = {}
+    if args.mechanism:
+        from experiments.flags import build_env
+        from experiments.mechanism import measure
+        from experiments.points import fingerprint
+        from sncore.config import PolicyConfig, parse_set
+
+        env = build_env(args)
+        hyper = parse_set(args.set).validate(PolicyConfig())
+        for full in fulls:
+            mech[full] = measure(env, full, methods_of(full)[1:], args.mechanism, args.seed, args.batch, hyper,
+                                 pathlib.Path(args.out) / "points", fingerprint(env, args.mechanism, hyper))
     if is_main():
         out = pathlib.Path(args.out)
-        rep = table2.report((out / "episodes.csv").read_text(), fulls)
+        rep = table2.report((out / "episodes.csv").read_text(), fulls, mech)
         doc["table2"] = rep
         write_json(out / "results.json", doc)
         write_text(out / "table.md", table2.markdown(rep))
@@ -108,5 +120,8 @@ def add_parser(sub):
     p.add_argument("--method", default=FULL, help="comma-separated full methods whose Table II variants run: "
                    f"{', '.join(FULL_METHODS)}")
     p.add_argument("--out", default="runs/ablation", help="output folder")
+    p.add_argument("--mechanism", type=int, default=0, metavar="N",
+                   help="also measure, on the full method's first N episodes of --seed, the share of steps at "
+                        "which each variant would act otherwise (0: not measured)")
     add_common(p)
     p.set_defaults(func=run)

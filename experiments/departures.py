@@ -42,6 +42,8 @@ BENCH_ROWS = {
     "geodesic": ("PSC and success on geodesic distances", "straight-line distances", ["geodesic_metrics=true"]),
     "astar15": ("A* forward within 15 deg, forced forward after three alternating turns",
                 "A* forward within one turn step", ["astar_tolerance_deg=15", "astar_forced_forward=true"]),
+    "start": ("about 7% of episodes start with a person inside the robot's footprint (shared notes, peers)",
+              "humans start at least 2 m from the robot", ["humans.start_in_footprint=0.07"]),
 }
 BENCH_ALL = [v for row in BENCH_ROWS.values() for v in row[2]]
 BENCH_METHODS = ["astar", "orca_falcon"]

@@ -38,6 +38,11 @@ def hyper_json(hyper) -> dict:
     return {k: (v.item() if hasattr(v, "item") else v) for k, v in dataclasses.asdict(hyper).items()}
 
 
+# Simulator fields added after points were committed: left out of the digest while they hold the
+# value that reproduces the simulator before them (group, field, that value).
+ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0)]
+
+
 def fingerprint(env, episodes: int, hyper=None) -> str:
     """12 hex digits of what decides an evaluation's per-episode results apart from the method (see
     the module): the environment, the episode count and the user's settings (``hyper``'s fields
@@ -45,7 +50,11 @@ def fingerprint(env, episodes: int, hyper=None) -> str:
     from sncore.config import Hyper
 
     h = hashlib.sha256()
-    h.update(json.dumps(dataclasses.asdict(env.cfg), sort_keys=True, default=str).encode())
+    cfg = dataclasses.asdict(env.cfg)
+    for group, name, off in ADDED_AT_DEFAULT:  # so that committed points keep their names
+        if cfg[group].get(name, off) == off:
+            cfg[group].pop(name, None)
+    h.update(json.dumps(cfg, sort_keys=True, default=str).encode())
     if env.fixed_heights is not None:
         h.update(np.asarray(env.fixed_heights).tobytes())
     h.update(str(episodes).encode())

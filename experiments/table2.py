@@ -54,11 +54,12 @@ def _read(text: str):
     return per
 
 
-def report(episodes_csv: str, fulls) -> dict:
+def report(episodes_csv: str, fulls, mechanism=None) -> dict:
     """{full: {"episodes", "seeds", "rows": {row: {"summary": {metric: summarise}, "paired":
     {metric: paired vs full} (variants only), "paper": {metric: x100}, "paper_diff_final",
-    "verdict"}}}} for each full method of ``fulls`` whose six rows are all in the CSV, over the
-    (seed, episode) keys all six hold."""
+    "verdict", "acts_differently" (where ``mechanism`` {full: {variant: measure}} has it)}}}} for
+    each full method of ``fulls`` whose six rows are all in the CSV, over the (seed, episode) keys
+    all six hold."""
     per = _read(episodes_csv)
     out = {}
     for full in fulls:
@@ -76,6 +77,9 @@ def report(episodes_csv: str, fulls) -> dict:
                 r["paired"] = {m: stats.paired(vals[row][m], vals[""][m], seed_of) for m in METRICS}
                 r["paper_diff_final"] = paper_diff(row)
                 r["verdict"] = verdict(r["paired"]["Final"], r["paper_diff_final"])
+                m = (mechanism or {}).get(full, {}).get(names[row])
+                if m is not None:
+                    r["acts_differently"] = m
             rows[row or "full"] = r
         out[full] = {"episodes": len(keys), "seeds": sorted({int(s) for s in seed_of}), "rows": rows}
     return out
@@ -103,7 +107,29 @@ def markdown(rep: dict) -> str:
                     else " | | ")
             out.append(f"| {LABELS['' if row == 'full' else row]} | {ours} | {paper} | {tail} |")
         out.append("")
+        notes = [f"- {LABELS[row]} ({r['rows'][row]['verdict']}): {CHANGES[row]}; "
+                 + _acts(r["rows"][row]["acts_differently"]) for row in ROWS
+                 if r["rows"][row]["verdict"] != "reproduces" and "acts_differently" in r["rows"][row]]
+        if notes:
+            out += ["What each row that does not reproduce changes in the robot's behaviour:", "", *notes, ""]
     return "\n".join(out)
+
+
+# what each variant switches off, in the robot's terms
+CHANGES = {"no_intermediate_goal": "a goal outside the planning window is aimed at where the line to it leaves the "
+                                   "window, not at a point a third of the window away",
+           "no_history": "humans are predicted along their heading only (no line fitted to their recent track)",
+           "no_orientation": "humans are predicted from their recent track only (not at all while it is too "
+                             "short)",
+           "no_fusion": "both predicted trajectories are stamped as they are instead of one weighted blend",
+           "no_dynamic_obstacles": "humans and their predictions are not obstacles: the planner sees the static map "
+                                   "only"}
+
+
+def _acts(m) -> str:
+    return (f"on the full method's own episodes it would act otherwise at {100 * m['pooled']:.1f}% of the steps "
+            f"(per episode {100 * m['mean']:.1f} [{100 * m['ci95'][0]:.1f}, {100 * m['ci95'][1]:.1f}], "
+            f"{m['episodes']} episodes)")
 
 
 def latex(rep: dict) -> str:

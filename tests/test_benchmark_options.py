@@ -146,3 +146,39 @@ def test_env_overrides_parse_types_and_refuse_by_name():
                      ("max_steps", "expects FIELD=VALUE")]:
         with pytest.raises(ValueError, match=msg):
             apply_overrides(EnvConfig(), [bad])
+
+
+@pytest.mark.slow  # three reset programs (about 25 s each to compile)
+def test_start_in_footprint_puts_human_0_inside_and_the_first_step_counts_it():
+    """The released benchmark's ~7% of episodes that start with a person inside the robot's
+    footprint: with probability 1 human 0 starts within 0.2 m of the robot and the first step is
+    a collision whatever the robot does; the other humans and the robot's start are the draws of
+    the option switched off; with probability 0.5 about half the episodes do it."""
+    import dataclasses
+
+    import jax
+
+    from envs.config import SceneConfig
+
+    base = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=4),
+                     humans=HumanConfig(max_humans=3, min_humans=3))
+    cfgs = [dataclasses.replace(base, humans=dataclasses.replace(base.humans, start_in_footprint=p))
+            for p in (0.0, 1.0, 0.5)]
+    keys = jax.random.split(jax.random.PRNGKey(3), 24)
+    sims = []
+    for cfg in cfgs:
+        env = SocialNavEnv(cfg)
+        st = jax.jit(jax.vmap(env.reset))(keys)
+        sims.append((env, st))
+    off, on, half = (s.pipeline_state for _, s in sims)
+    gap = lambda sim: np.linalg.norm(np.asarray(sim.humans.xy[:, 0]) - np.asarray(sim.pose[:, :2]), axis=-1)
+    assert np.all(gap(on) <= 0.2 + 1e-6) and np.all(gap(off) > 2.0)
+    np.testing.assert_array_equal(np.asarray(on.pose), np.asarray(off.pose))
+    np.testing.assert_array_equal(np.asarray(on.humans.xy[:, 1:]), np.asarray(off.humans.xy[:, 1:]))
+    env_on, st_on = sims[1]
+    step = jax.jit(jax.vmap(env_on.step))
+    for a in (FORWARD, LEFT, 0):
+        assert np.all(np.asarray(step(st_on, jnp.full(24, a, jnp.int32)).pipeline_state.collided))
+    inside = gap(half) <= 0.2 + 1e-6
+    assert 4 <= inside.sum() <= 20  # Binomial(24, 0.5): outside this range p < 0.002
+    np.testing.assert_array_equal(np.asarray(half.humans.xy[~inside, 0]), np.asarray(off.humans.xy[~inside, 0]))

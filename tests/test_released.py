@@ -320,3 +320,24 @@ def test_without_fusion_the_band_covers_both_trajectories_alike():
     last = 6.3
     assert _active_at(st, cfg, [last + 1.0, 6.0])  # history's k = 10
     assert _active_at(st, cfg, [last, 7.0])  # orientation's k = 10
+
+
+def test_the_committed_departure_points_are_found_by_the_command_that_made_them():
+    """docs/results/departures' points are named by the fingerprint of the preset they ran on
+     and each method's digest: a simulator field added since, or a
+    default changed without a re-run, would orphan them (the command would silently run them
+    again) and this fails."""
+    import pathlib
+
+    from envs.config import preset
+    from envs.env import SocialNavEnv
+    from experiments import departures
+    from experiments.points import fingerprint, method_digest, point_path
+    from sncore.config import parse_set
+
+    folder = pathlib.Path(__file__).resolve().parents[1] / "docs/results/departures/points"
+    env = SocialNavEnv(preset("socialnav_map"))
+    fp = fingerprint(env, 1000, parse_set([]))
+    for m in [departures.REF, "socialnav_map", *(f"socialnav_map/released_{r}" for r in
+                                                 ("fusion", "footprint", "decay", "around", "clearing", "marks"))]:
+        assert point_path(folder, m, 0, fp + method_digest(env, m, parse_set([]))).exists(), m

@@ -96,3 +96,26 @@ def test_ablation_command_writes_table2_from_the_csv(tmp_path, monkeypatch):
     assert (tmp_path / "table2.png").stat().st_size > 1000 and "Trajectory Fusion" in (tmp_path / "table.tex").read_text()
     with pytest.raises(ValueError, match="--method must list full methods"):
         ablation.run(build_parser().parse_args(["ablation", "--method", "astar", "--out", str(tmp_path)]))
+
+
+def test_rows_that_do_not_reproduce_get_their_mechanism_line():
+    """A measured share of differing steps is attached to its row, and the markdown writes one
+    line for each row whose verdict is not 'reproduces' (with its share), none for the others."""
+    base = lambda rng, s, e: 0.5 + 0.01 * e  # noqa: E731
+    finals = {"socialnav_map": base,
+              "socialnav_map/no_intermediate_goal": lambda rng, s, e: base(rng, s, e) - 0.05,  # reproduces
+              "socialnav_map/no_history": lambda rng, s, e: base(rng, s, e) + 0.05,  # contradicts
+              "socialnav_map/no_orientation": lambda rng, s, e: base(rng, s, e) - 0.05,
+              "socialnav_map/no_fusion": lambda rng, s, e: base(rng, s, e) - 0.05,
+              "socialnav_map/no_dynamic_obstacles": lambda rng, s, e: base(rng, s, e) - 0.2}
+    share = lambda p: {"pooled": p, "mean": p + 0.01, "ci95": [p, p + 0.02], "episodes": 64}  # noqa: E731
+    mech = {"socialnav_map": {f"socialnav_map/{r}": share(0.01 * (i + 1)) for i, r in enumerate(table2.ROWS)}}
+    rep = table2.report(_csv(finals), ["socialnav_map"], mech)
+    rows = rep["socialnav_map"]["rows"]
+    assert rows["no_history"]["acts_differently"]["pooled"] == 0.02 and "acts_differently" not in rows["full"]
+    md = table2.markdown(rep)
+    notes = [ln for ln in md.splitlines() if ln.startswith("- ")]
+    assert len(notes) == 1 and notes[0].startswith("- w/o History Prediction (contradicts): humans are predicted")
+    assert "otherwise at 2.0% of the steps (per episode 3.0 [2.0, 4.0], 64 episodes)" in notes[0]
+    assert not [ln for ln in table2.markdown(table2.report(_csv(finals), ["socialnav_map"])).splitlines()
+                if ln.startswith("- ")]

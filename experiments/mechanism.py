@@ -1,0 +1,99 @@
+"""What a variant changes in the robot's behaviour, measured: on the full method's own episodes,
+the share of steps at which a variant, fed the same observations, would act differently.
+
+``shadowed(lead, shadows)`` is a Policy that acts as ``lead`` while every shadow policy is stepped on
+the same observations; each step where a shadow's action differs from the lead's is counted (its
+``summary``). After each step a shadow's record of its previous action is set to the action
+taken (SocialNav-Map's ``PolicyState.last``), so that its bump and stuck logic reads the trajectory
+that happened, not the one it would have made. The lead's trajectory, and so every result of the
+run, is the lead's alone.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+from envs.policy import Policy, static_fn
+
+__all__ = ["differing_steps", "measure", "shadowed"]
+
+
+def shadowed(lead: Policy, shadows: list[Policy]) -> Policy:
+    """``lead`` acting, each of ``shadows`` stepped alongside (see the module); summary
+    ``differs_<i>``: int32 steps at which shadow i's action differed from the lead's."""
+    n = len(shadows)
+    pols = (lead, *shadows)
+
+    def init(params, obs, sim):
+        states = tuple(p.init(q, obs, sim) for p, q in zip(pols, params))
+        return states, jnp.zeros((n,), jnp.int32)
+
+    def act(params, ps, obs, sim):
+        states, diffs = ps
+        s0, a = pols[0].act(params[0], states[0], obs, sim)
+        new, diff = [s0], []
+        for p, q, s in zip(pols[1:], params[1:], states[1:]):
+            s2, b = p.act(q, s, obs, sim)
+            if hasattr(s2, "last"):  # the action taken, not the one it would have taken
+                s2 = s2.replace(last=jnp.asarray(a, s2.last.dtype))
+            new.append(s2)
+            diff.append(jnp.asarray(b != a, jnp.int32))
+        return (tuple(new), diffs + jnp.stack(diff)), a
+
+    def summary(ps):
+        return {f"differs_{i}": ps[1][i] for i in range(n)}
+
+    key = tuple((p.init, p.act) for p in pols)
+    return Policy(static_fn(init, key), static_fn(act, key), tuple(p.params for p in pols),
+                  reads_depth=any(p.reads_depth for p in pols), summary=static_fn(summary, n))
+
+
+def differing_steps(out: dict, n: int) -> list[dict]:
+    """Per shadow, from a ``run_episodes`` result of a ``shadowed`` policy: the share of all steps
+    (pooled over episodes) whose action differed, and the episodes' mean share with a 95% normal
+    interval."""
+    steps = np.asarray(out["steps"], np.float64)
+    res = []
+    for i in range(n):
+        d = np.asarray(out[f"summary_differs_{i}"], np.float64)
+        per = d / np.maximum(steps, 1.0)
+        half = 1.96 * per.std(ddof=1) / np.sqrt(len(per)) if len(per) > 1 else float("nan")
+        res.append({"pooled": float(d.sum() / max(steps.sum(), 1.0)), "mean": float(per.mean()),
+                    "ci95": [float(per.mean() - half), float(per.mean() + half)], "episodes": len(per)})
+    return res
+
+
+def measure(env, full: str, variants: list[str], episodes: int, seed: int, batch: int, hyper=None,
+            folder=None, fingerprint: str = "") -> dict:
+    """{variant: differing_steps entry} for ``variants`` shadowing ``full`` on episodes 0..E-1 of
+    ``seed`` (the keys ``snmap evaluate`` uses). With ``folder`` the result is written there as
+    ``mechanism_<full>-seed<s>-<fingerprint>.json`` (atomically) and read back on a rerun."""
+    import json
+    import pathlib
+
+    from envs.rollout import run_episodes
+    from experiments.files import write_json
+    from experiments.methods import method_registry
+    from experiments.points import episode_keys, method_digest
+    from experiments.progress import Progress
+
+    path = None
+    if folder is not None:
+        digest = "".join(method_digest(env, m, hyper) for m in [full, *variants])
+        import hashlib
+
+        tag = hashlib.sha256(digest.encode()).hexdigest()[:8]
+        path = pathlib.Path(folder) / f"mechanism_{full.replace('/', '_')}-seed{seed}-{fingerprint}-{tag}.json"
+        if path.exists():
+            doc = json.loads(path.read_text())
+            if doc.get("episodes") == episodes:
+                return doc["variants"]
+    reg = method_registry()
+    pol = shadowed(reg[full](env, hyper), [reg[v](env, hyper) for v in variants])
+    with Progress(episodes, f"mechanism {full} seed {seed}") as bar:
+        out = run_episodes(env, pol, episode_keys(seed, episodes), slots=batch, on_progress=bar.set)
+    res = dict(zip(variants, differing_steps(out, len(variants))))
+    if path is not None:
+        write_json(path, {"full": full, "seed": seed, "episodes": episodes, "variants": res})
+    return res

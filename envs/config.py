@@ -206,18 +206,40 @@ def scenario_config(name: str, **scene_overrides) -> SceneConfig:
 # Benchmark presets: the kinematics of each come from its source (shared notes, "Kinematics
 # of the published evaluations"); only the human density and the share of waypoints near the
 # robot's path are calibrated (the human-blind A* collides in 40-60% of episodes).
+# The released benchmark's rules (Falcon's code, shared notes): humans pushed aside by humans
+# (bodies may overlap), a collision is contact with the robot's 1.1 m body, success and PSC on
+# geodesic distances, A* forward within 15 degrees and forced forward after three alternating
+# turns, and about 7% of episodes starting with a person inside the robot's footprint.
+RELEASED_RULES = {"robot": {"body_length_m": 1.1},
+                  "humans": {"avoidance": "repel", "start_in_footprint": 0.07},
+                  "env": {"geodesic_metrics": True, "astar_tolerance_deg": 15.0, "astar_forced_forward": True}}
+
+
+def _with(rules, robot=None, humans=None):
+    return {"robot": {**rules.get("robot", {}), **(robot or {})},
+            "humans": {**rules.get("humans", {}), **(humans or {})}, "env": dict(rules.get("env", {}))}
+
+
 PRESETS = {
-    # SocialNav-Map's own evaluation: robot 0.208 m / 14.3 deg, humans 0.0833 m x U(0.8, 1.2)
-    "socialnav_map": {"robot": {}, "humans": {}},
+    # SocialNav-Map's own evaluation: robot 0.208 m / 14.3 deg, humans 0.0833 m x U(0.8, 1.2),
+    # on the released benchmark's rules; recalibrated to 40 m^2 per human under them (A* collided
+    # in 53.1 / 56.8 / 62.1% of the calibration's episode sets at 35: docs/results.md)
+    "socialnav_map": _with(RELEASED_RULES, humans={"area_per_human_m2": 40.0}),
     # Falcon's current baseline configs: the same, with 4.77 deg turns (ang_speed 10)
-    "falcon": {"robot": {"turn_deg": 4.77}, "humans": {}},
+    "falcon": _with(RELEASED_RULES, robot={"turn_deg": 4.77}),
+    # the two above on snmap's own rules before the benchmark's were measured (humans blocked by
+    # humans, two disks, straight-line distances, A* within one turn step, starts 2 m apart),
+    # kept so that the results measured on them reproduce
+    "socialnav_map_blocking": _with({}),
+    "falcon_blocking": _with({}, robot={"turn_deg": 4.77}),
     # Falcon's 2024 configs (the regime the paper's text describes): robot 0.0833 m / 4.77 deg
-    "falcon2024": {"robot": {"forward_m": 0.0833, "turn_deg": 4.77}, "humans": {}},
+    # (snmap's rules)
+    "falcon2024": _with({}, robot={"forward_m": 0.0833, "turn_deg": 4.77}),
     # snmap 0.1's default, kept so that earlier results stay reproducible: robot 0.25 m / 15 deg,
     # humans 0.25 m x U(0.8, 1.2) looping over 3 waypoints with 0-12 steps standing, instant turns
-    "fast_crowd": {"robot": {"forward_m": 0.25, "turn_deg": 15.0},
-                   "humans": {"step_m": 0.25, "route": "loop", "stand_min_steps": 0, "stand_max_steps": 12,
-                              "turn_deg": 0.0}},
+    "fast_crowd": _with({}, robot={"forward_m": 0.25, "turn_deg": 15.0},
+                        humans={"step_m": 0.25, "route": "loop", "stand_min_steps": 0, "stand_max_steps": 12,
+                                "turn_deg": 0.0}),
 }
 DEFAULT_PRESET = "socialnav_map"
 
@@ -228,7 +250,7 @@ def preset(name: str = DEFAULT_PRESET, scenario: str = "apartments", **env_overr
         raise ValueError(f"preset must be one of {sorted(PRESETS)}; got {name!r}")
     p = PRESETS[name]
     kw = dict(scene=scenario_config(scenario), robot=RobotConfig(**p["robot"]),
-              humans=HumanConfig(**p["humans"]))
+              humans=HumanConfig(**p["humans"]), **p["env"])
     kw.update(env_overrides)
     return EnvConfig(**kw)
 

@@ -118,7 +118,9 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
         return xy, blocked.at[i].set(b)
 
     if hc.avoidance == "repel":
-        xy, blocked = repel_step(hs, ep, prop, walk, valid, hc, res)
+        # a human waiting for the robot (``react_to_robot``) stands this step, as under blocking
+        xy, _ = repel_step(hs, ep, prop, walk & ~near_robot, valid, hc, res)
+        blocked = walk & near_robot
     else:
         xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
     if hc.turn_deg > 0:

@@ -99,7 +99,8 @@ def add_common(p):
     p.add_argument("--seed", type=int, default=0, help="first seed")
     p.add_argument("--seeds", type=int, default=1, help="independent episode sets: seed, seed+1, ...")
     p.add_argument("--preset", default="socialnav_map",
-                   help="benchmark preset: socialnav_map, falcon, falcon2024 or fast_crowd (README: Presets)")
+                   help="benchmark preset: socialnav_map, falcon (both on the released benchmark's rules), "
+                        "falcon2024, fast_crowd, socialnav_map_blocking or falcon_blocking (README: Presets)")
     p.add_argument("--scenario", default="apartments",
                    help="apartments, buildings, or ethucy:DIR (the pedestrians of DIR's track file replayed "
                         "in an open area; e.g. ethucy:envs/data/ethucy/zara1)")

@@ -23,7 +23,10 @@ SOURCES = {  # (robot forward m, robot turn deg, human base step m) from the pub
     "falcon": (0.208, 4.77, 0.0833),
     "falcon2024": (0.0833, 4.77, 0.0833),
     "fast_crowd": (0.25, 15.0, 0.25),
+    "socialnav_map_blocking": (0.208, 14.3, 0.0833),
+    "falcon_blocking": (0.208, 4.77, 0.0833),
 }
+KINEMATICS = sorted(n for n in SOURCES if not n.endswith("_blocking"))  # a _blocking preset moves as its sibling
 SMALL_SCENE = SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=3)
 CAM = CameraConfig(width=16, height=12)
 
@@ -38,9 +41,41 @@ def test_unknown_preset_is_refused_with_the_names():
     with pytest.raises(ValueError, match="^preset must be one of .*falcon2024.*socialnav_map"):
         preset("habitat")
     assert sorted(PRESETS) == sorted(SOURCES)
+    from experiments.cli import build_parser
+
+    sub = build_parser()._subparsers._group_actions[0].choices["evaluate"]
+    text = next(a.help for a in sub._actions if "--preset" in a.option_strings)
+    assert all(name in text.replace(",", " ").split() for name in PRESETS), text
 
 
-@pytest.mark.parametrize("name", sorted(SOURCES))
+def test_presets_follow_the_released_rules_or_keep_snmaps_by_name():
+    """socialnav_map and falcon on the released benchmark's rules (shared notes: humans pushed by
+    humans, the 1.1 m body, geodesic distances, A* within 15 degrees and forced forward, 7% of
+    starts inside the footprint); each ``_blocking`` twin is its sibling on snmap's own rules, which
+    are the configs' defaults; the other presets keep snmap's rules."""
+    rules = {"robot.body_length_m": (1.1, 0.0), "humans.avoidance": ("repel", "block"),
+             "humans.start_in_footprint": (0.07, 0.0), "geodesic_metrics": (True, False),
+             "astar_tolerance_deg": (15.0, 0.0), "astar_forced_forward": (True, False)}
+
+    def get(cfg, name):
+        *group, leaf = name.split(".")
+        return getattr(getattr(cfg, group[0]) if group else cfg, leaf)
+
+    for name in PRESETS:
+        cfg = preset(name)
+        released = name in ("socialnav_map", "falcon")
+        for field, (rel, own) in rules.items():
+            assert get(cfg, field) == (rel if released else own), (name, field)
+    for name in ("socialnav_map", "falcon"):
+        twin, cfg = preset(name + "_blocking"), preset(name)
+        strip = dict(robot=dataclasses.replace(cfg.robot, body_length_m=0.0),
+                     humans=dataclasses.replace(cfg.humans, avoidance="block", start_in_footprint=0.0,
+                                                area_per_human_m2=35.0),  # calibrated per rule set
+                     geodesic_metrics=False, astar_tolerance_deg=0.0, astar_forced_forward=False)
+        assert dataclasses.replace(cfg, **strip) == twin
+
+
+@pytest.mark.parametrize("name", KINEMATICS)
 def test_robot_step_and_turn_match_the_source(name):
     fwd, turn, hstep = SOURCES[name]
     cfg = small(name, fixed_count=0, min_humans=0, max_humans=1)
@@ -135,8 +170,9 @@ def test_human_turns_in_place_then_walks_at_its_speed_then_stands():
 
 @pytest.fixture(scope="module")
 def crowded_rollouts():
-    """8 episodes x 300 steps on the default preset with many humans, random robot actions."""
-    env = SocialNavEnv(small("socialnav_map", max_humans=6, min_humans=6, area_per_human_m2=4.0))
+    """8 episodes x 300 steps with many humans, random robot actions, on snmap's blocking rule (under
+    the released push bodies may overlap: README, Presets)."""
+    env = SocialNavEnv(small("socialnav_map_blocking", max_humans=6, min_humans=6, area_per_human_m2=4.0))
 
     def one(key):
         k0, k1 = jax.random.split(key)
@@ -269,10 +305,11 @@ def test_a_blocked_human_gives_up_its_waypoint_after_ten_waits():
     assert targets[:10] == [1] * 10 and targets[11] == 2  # gave up waypoint 1 after the 11th wait
 
 
-@pytest.mark.parametrize("react", [False, True])
-def test_reacting_humans_wait_for_the_robot_close_ahead(react):
+@pytest.mark.parametrize("react,rule", [(False, "block"), (True, "block"), (True, "repel")])
+def test_reacting_humans_wait_for_the_robot_close_ahead(react, rule):
+    """Under either human-human rule (the released push, or blocking)."""
     cfg = small("socialnav_map")
-    cfg = dataclasses.replace(cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=react))
+    cfg = dataclasses.replace(cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=react, avoidance=rule))
     env = SocialNavEnv(cfg, heights=np.zeros((128, 128), np.float32))
     ep, hs = _walkers(env, [((1.2, 3.2), (5.0, 3.2))], np.nan, speed=0.09)
     robot = jnp.array([2.0, 3.2])  # 0.8 m ahead of the human, on its path

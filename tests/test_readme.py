@@ -19,8 +19,8 @@ def test_readme_python_example_reproduces_the_shipped_episodes(capsys):
     printed = capsys.readouterr().out
     assert printed.startswith("{'SR': ")
     m = ns["m"]
-    # the default method's published per-episode results (docs/results/departures: socialnav_map)
-    rows = [r for r in csv.DictReader((ROOT / "docs/results/departures/episodes.csv").open())
+    # the default method's published per-episode results: the README's main job, as shipped
+    rows = [r for r in csv.DictReader((ROOT / "docs/results/quickstart/episodes.csv").open())
             if r["method"] == "socialnav_map" and r["seed"] == "0" and int(r["episode"]) < 2]
     assert len(rows) == 2
     for k in ("SR", "SPL", "PSC", "H_Coll", "Final", "steps", "path_m"):

@@ -324,7 +324,7 @@ def test_without_fusion_the_band_covers_both_trajectories_alike():
 
 def test_the_committed_departure_points_are_found_by_the_command_that_made_them():
     """docs/results/departures' points are named by the fingerprint of the preset they ran on
-     and each method's digest: a simulator field added since, or a
+    (``socialnav_map_blocking`` now) and each method's digest: a simulator field added since, or a
     default changed without a re-run, would orphan them (the command would silently run them
     again) and this fails."""
     import pathlib
@@ -336,7 +336,7 @@ def test_the_committed_departure_points_are_found_by_the_command_that_made_them(
     from sncore.config import parse_set
 
     folder = pathlib.Path(__file__).resolve().parents[1] / "docs/results/departures/points"
-    env = SocialNavEnv(preset("socialnav_map"))
+    env = SocialNavEnv(preset("socialnav_map_blocking"))
     fp = fingerprint(env, 1000, parse_set([]))
     for m in [departures.REF, "socialnav_map", *(f"socialnav_map/released_{r}" for r in
                                                  ("fusion", "footprint", "decay", "around", "clearing", "marks"))]:

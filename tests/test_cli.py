@@ -43,7 +43,9 @@ def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
 
 def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
-    common = ["evaluate", "--methods", "astar", "--episodes", "4", "--batch", "4", "--seed", "3"]
+    # fast_crowd, 4 episodes, 2 slots: the programs test_paired_difference_and_episode_csv compiles
+    common = ["evaluate", "--methods", "astar", "--preset", "fast_crowd", "--episodes", "4", "--batch", "2",
+              "--seed", "3"]
     assert main(common + ["--out", str(a), "--save-episodes"]) == 0
     assert main(common + ["--out", str(b)]) == 0
     ra, rb = json.loads((a / "results.json").read_text()), json.loads((b / "results.json").read_text())
@@ -76,9 +78,10 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
         held.flush()
         assert main(common + ["--out", str(b)]) == 2
         assert "is being written by another snmap command (pid 12345)" in capsys.readouterr().err
-    # another configuration is another point: run, not loaded
+    # another configuration is another point: run, not loaded (a setting of the user's, even one
+    # A* does not read, enters the fingerprint; it needs no new program)
     capsys.readouterr()
-    assert main(common + ["--out", str(b), "--humans", "1"]) == 0
+    assert main(common + ["--out", str(b), "--set", "r_human=0.3"]) == 0
     assert "loaded from" not in capsys.readouterr().out
     assert len(list((b / "points").glob("astar-seed3-*.npz"))) == 2
     m = ra["methods"]["astar"]

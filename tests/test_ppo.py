@@ -225,9 +225,9 @@ def test_shipped_params_load(room_env):
 
 @pytest.mark.slow
 def test_shipped_params_reproduce_the_published_episodes():
-    """The shipped policies on the default preset give the per-episode numbers published in
-    docs/results/baselines_ppo (seed 0, episode 1, a short one): loading, features and the argmax
-    all agree."""
+    """The shipped policies give the per-episode numbers published in docs/results/baselines_ppo
+    (seed 0, episode 1, a short one; run on the preset now called socialnav_map_blocking):
+    loading, features and the argmax all agree."""
     import csv
     import pathlib
 
@@ -235,7 +235,7 @@ def test_shipped_params_reproduce_the_published_episodes():
     from envs.rollout import run_episodes
     from experiments.points import episode_keys
 
-    env = SocialNavEnv(preset("socialnav_map"))
+    env = SocialNavEnv(preset("socialnav_map_blocking"))
     rows = {r["method"]: r for r in csv.DictReader((pathlib.Path(__file__).resolve().parents[1] /
                                                       "docs/results/baselines_ppo/episodes.csv").open())
             if r["seed"] == "0" and r["episode"] == "1"}

@@ -53,14 +53,15 @@ def differing_steps(out: dict, n: int) -> list[dict]:
     """Per shadow, from a ``run_episodes`` result of a ``shadowed`` policy: the share of all steps
     (pooled over episodes) whose action differed, and the episodes' mean share with a 95% normal
     interval."""
+    from experiments.stats import summarise
+
     steps = np.asarray(out["steps"], np.float64)
     res = []
     for i in range(n):
         d = np.asarray(out[f"summary_differs_{i}"], np.float64)
-        per = d / np.maximum(steps, 1.0)
-        half = 1.96 * per.std(ddof=1) / np.sqrt(len(per)) if len(per) > 1 else float("nan")
-        res.append({"pooled": float(d.sum() / max(steps.sum(), 1.0)), "mean": float(per.mean()),
-                    "ci95": [float(per.mean() - half), float(per.mean() + half)], "episodes": len(per)})
+        s = summarise(d / np.maximum(steps, 1.0), np.zeros(len(d), int))
+        res.append({"pooled": float(d.sum() / max(steps.sum(), 1.0)), "mean": s["mean"], "ci95": s["ci95"],
+                    "episodes": len(d)})
     return res
 
 
@@ -69,6 +70,7 @@ def measure(env, full: str, variants: list[str], episodes: int, seed: int, batch
     """{variant: differing_steps entry} for ``variants`` shadowing ``full`` on episodes 0..E-1 of
     ``seed`` (the keys ``snmap evaluate`` uses). With ``folder`` the result is written there as
     ``mechanism_<full>-seed<s>-<fingerprint>.json`` (atomically) and read back on a rerun."""
+    import hashlib
     import json
     import pathlib
 
@@ -81,8 +83,6 @@ def measure(env, full: str, variants: list[str], episodes: int, seed: int, batch
     path = None
     if folder is not None:
         digest = "".join(method_digest(env, m, hyper) for m in [full, *variants])
-        import hashlib
-
         tag = hashlib.sha256(digest.encode()).hexdigest()[:8]
         path = pathlib.Path(folder) / f"mechanism_{full.replace('/', '_')}-seed{seed}-{fingerprint}-{tag}.json"
         if path.exists():

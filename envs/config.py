@@ -209,11 +209,9 @@ def scenario_config(name: str, **scene_overrides) -> SceneConfig:
 # The released benchmark's rules (Falcon's code, shared notes): a collision is contact with the
 # robot's 1.1 m body, success and PSC on geodesic distances, A* forward within 15 degrees and
 # forced forward after three alternating turns, and about 7% of episodes starting with a person
-# inside the robot's footprint. Not (yet) its human-human push (``humans.avoidance=repel``): as
-# implemented, its float results change with the number of slots per device (min_human_m at
-# float32 rounding, measured), which the presets must not; the presets keep blocking.
+# inside the robot's footprint, and humans pushed aside by humans (``humans.avoidance=repel``).
 RELEASED_RULES = {"robot": {"body_length_m": 1.1},
-                  "humans": {"start_in_footprint": 0.07},
+                  "humans": {"start_in_footprint": 0.07, "avoidance": "repel"},
                   "env": {"geodesic_metrics": True, "astar_tolerance_deg": 15.0, "astar_forced_forward": True}}
 
 
@@ -225,8 +223,7 @@ def _with(rules, robot=None, humans=None):
 PRESETS = {
     # SocialNav-Map's own evaluation: robot 0.208 m / 14.3 deg, humans 0.0833 m x U(0.8, 1.2),
     # on the released benchmark's rules; recalibrated to 40 m^2 per human under them (A* collided
-    # in 53.1 / 56.8 / 62.1% of the calibration's episode sets at 35, measured with the push
-    # still in: docs/results.md)
+    # in 53.1 / 56.8 / 62.1% of the calibration's episode sets at 35: docs/results.md)
     "socialnav_map": _with(RELEASED_RULES, humans={"area_per_human_m2": 40.0}),
     # Falcon's current baseline configs: the same, with 4.77 deg turns (ang_speed 10)
     "falcon": _with(RELEASED_RULES, robot={"turn_deg": 4.77}),

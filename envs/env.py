@@ -23,7 +23,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Fa
 from envs.config import EnvConfig
 from envs.episode import Episode, coarse_factor, sample_episode
 from envs.floorplan import generate
-from envs.geometry import disk_clear, wrap_angle
+from envs.geometry import disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
 from envs.humans import HumanState, init_humans, replay_humans, step_humans
 from envs.raycast import render_depth
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
@@ -118,7 +118,7 @@ class SocialNavEnv(Env):
             valid = count > 0
             on = present[f0][:, idx] & present[f1][:, idx] & valid[None]
             pos = (1 - w) * a + w * b
-            d = jnp.linalg.norm(pos[:10] - ep.start[None, None, :2], axis=-1)
+            d = norm2(pos[:10] - ep.start[None, None, :2])
             return valid, pos, on, jnp.min(jnp.where(on[:10], d, jnp.inf))
 
         valid, pos, on, clear = jax.vmap(candidate)(jax.random.split(key, 8))
@@ -169,7 +169,7 @@ class SocialNavEnv(Env):
     # simulation ---------------------------------------------------------------------------
     def human_distance(self, xy, hs, ep):
         """Centre distance (m) from xy [2] to the nearest present human; inf when none is present."""
-        d = jnp.linalg.norm(hs.xy - xy[None, :], axis=-1)
+        d = norm2(hs.xy - xy[None, :])
         return jnp.min(jnp.where(ep.human_valid & hs.present, d, jnp.inf))
 
     def body_gap(self, pose, hs, ep):
@@ -180,9 +180,9 @@ class SocialNavEnv(Env):
         if rc.body_length_m > 0:
             half = 0.5 * rc.body_length_m - rc.radius_m  # the axis' half length
             u = jnp.array([jnp.cos(pose[2]), jnp.sin(pose[2])])
-            t = jnp.clip(rel @ u, -half, half)
+            t = jnp.clip(dot2(rel, u[None]), -half, half)
             rel = rel - t[:, None] * u[None]
-        d = jnp.linalg.norm(rel, axis=-1)
+        d = norm2(rel)
         return jnp.min(jnp.where(ep.human_valid & hs.present, d, jnp.inf))
 
     def near_distances(self, ep, xy, targets, reach_m: float):
@@ -190,7 +190,7 @@ class SocialNavEnv(Env):
         (``geodesic_metrics`` off), or geodesic around walls: the straight line where it crosses
         no occupied cell (32 samples), else a distance field seeded at the robot on a patch of
         +-``reach_m`` around it (inf beyond the patch, or where no way leads within it)."""
-        d = jnp.linalg.norm(targets - xy[None], axis=-1)
+        d = norm2(targets - xy[None])
         if not self.cfg.geodesic_metrics:
             return d
         H, W = ep.heights.shape
@@ -229,11 +229,11 @@ class SocialNavEnv(Env):
         # and along the way (no tunnelling through thin walls).
         frac = jnp.array([[0.25], [0.5], [0.75], [1.0]])
         steps = rc.forward_m * jnp.stack([d, d * jnp.array([1.0, 0.0]), d * jnp.array([0.0, 1.0])])
-        ok = jax.vmap(lambda v: jnp.all(disk_clear(sim.ep.clear_m, self.res, sim.pose[:2][None, :] + frac * v[None, :],
+        ok = jax.vmap(lambda v: jnp.all(disk_clear(sim.ep.clear_m, self.res, sim.pose[:2][None, :] + mul_exact_terms(frac, v[None, :]),
                                                    rc.radius_m)))(steps)
         pick = jnp.argmax(ok)
         delta = jnp.where(fwd & jnp.any(ok), steps[pick], 0.0)
-        moved = jnp.linalg.norm(delta)
+        moved = norm2(delta)
         xy = sim.pose[:2] + delta
         blocked = fwd & (moved < 0.6 * rc.forward_m)  # the released code's test (0.15 of 0.25 m)
         pose = jnp.array([xy[0], xy[1], th_new])
@@ -268,7 +268,7 @@ class SocialNavEnv(Env):
         hs, ep = sim.humans, sim.ep
         rel = hs.xy - sim.pose[None, :2]
         ang = wrap_angle(jnp.arctan2(rel[:, 1], rel[:, 0]) - sim.pose[2])
-        dist = jnp.linalg.norm(rel, axis=-1)
+        dist = norm2(rel)
         in_fov = (jnp.abs(ang) <= jnp.deg2rad(cfg.camera.hfov_deg) / 2) & (dist <= cfg.camera.max_depth_m)
         # stop short of the body: the human's own radius is not an occluder
         frac = jnp.linspace(0.0, 1.0, 32)[None, :, None] * jnp.maximum(dist - cfg.humans.radius_m, 0.0)[:, None, None]

@@ -10,7 +10,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from envs.geometry import clearance, random_cell
+from envs.geometry import clearance, norm2, random_cell
 from sncore.eikonal import distance_field, reachable
 
 __all__ = ["Episode", "coarse_factor", "sample_episode"]
@@ -84,7 +84,7 @@ def sample_episode(key, heights, cfg_env, res: float):
     h, w = cw.shape
     cyy, cxx = jnp.mgrid[:h, :w]
     cpos = jnp.stack([cxx, cyy], -1).astype(jnp.float32) * (f * res)  # world xy of coarse cells
-    robot_far = jnp.linalg.norm(cpos - start[None, None, :2], axis=-1) > 2.0
+    robot_far = norm2(cpos - start[None, None, :2]) > 2.0
     # the humans' space: coarse cells connected to the robot's start
     s_c = jnp.zeros((h, w), bool).at[s[0] // f, s[1] // f].set(True)
     comp = reachable(distance_field(cw | s_c, s_c)) & cw
@@ -102,12 +102,12 @@ def sample_episode(key, heights, cfg_env, res: float):
 
     def one_human(taken, k):
         ks = jax.random.split(k, K)
-        away = jnp.all(jnp.linalg.norm(cpos[:, :, None, :] - taken[None, None], axis=-1) > 1.2, axis=-1)
+        away = jnp.all(norm2(cpos[:, :, None, :] - taken[None, None]) > 1.2, axis=-1)
         m0 = comp & robot_far & away
         c0, ok0 = pick(ks[0], m0, m0 & cpath)
         cells, oks, prev = [c0], [ok0], c0
         for j in range(1, K):
-            far = jnp.linalg.norm(cpos - cpos[prev[0], prev[1]], axis=-1) > 2.0
+            far = norm2(cpos - cpos[prev[0], prev[1]]) > 2.0
             cj, okj = pick(ks[j], comp & far, comp & far & cpath)
             cells.append(cj)
             oks.append(okj)
@@ -124,7 +124,7 @@ def sample_episode(key, heights, cfg_env, res: float):
         # enough that the first step's test counts the contact whatever either does. Its own key,
         # so the other draws are those of the option switched off.
         k_o1, k_o2 = jax.random.split(jax.random.fold_in(k_h, 2))
-        inside = comp & (jnp.linalg.norm(cpos - start[None, None, :2], axis=-1) <= 0.2)
+        inside = comp & (norm2(cpos - start[None, None, :2]) <= 0.2)
         r0, c0, ok0 = random_cell(k_o2, inside)
         take = jax.random.bernoulli(k_o1, hc.start_in_footprint) & ok0 & valid[0]
         cells = cells.at[0, 0].set(jnp.where(take, jnp.array([r0, c0]), cells[0, 0]))

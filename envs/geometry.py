@@ -2,9 +2,48 @@
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
-__all__ = ["clearance", "cell_of", "disk_clear", "random_cell"]
+__all__ = ["clearance", "cell_of", "disk_clear", "random_cell", "norm2", "dot2"]
+
+
+def _split(x):
+    """x as hi + lo (float32), each with at most 12 significant bits, so that every product of
+    two halves is exact."""
+    hi = jax.lax.bitcast_convert_type(jax.lax.bitcast_convert_type(x, jnp.uint32) & jnp.uint32(0xFFFFF000),
+                                      jnp.float32)
+    return hi, x - hi
+
+
+def dot2(a, b):
+    """a . b over the last axis (length 2), the same bits in every compiled program.
+
+    XLA:CPU fuses a multiply and an add into one FMA, and which product of a0 b0 + a1 b1 it keeps
+    unrounded depends on how the surrounding loop is emitted: a plain norm or dot then changes in
+    the last bit with the slots per device (measured: a human's closest distance 0.7505692 against
+    0.7505693). Here every product is of 12-bit halves and so exact: fused or not, each add rounds
+    the same exact terms, in a fixed order."""
+    ah, al = _split(jnp.asarray(a, jnp.float32))
+    bh, bl = _split(jnp.asarray(b, jnp.float32))
+
+    def one(k):
+        return ah[..., k] * bh[..., k] + ((ah[..., k] * bl[..., k] + al[..., k] * bh[..., k]) + al[..., k] * bl[..., k])
+
+    return one(0) + one(1)
+
+
+def mul_exact_terms(a, b):
+    """a * b (elementwise) as the rounded sum of four exact products (dot2): the same bits
+    whether or not XLA fuses it into a following add."""
+    ah, al = _split(jnp.asarray(a, jnp.float32))
+    bh, bl = _split(jnp.asarray(b, jnp.float32))
+    return ah * bh + ((ah * bl + al * bh) + al * bl)
+
+
+def norm2(v):
+    """Euclidean length over the last axis (length 2) of v [..., 2], layout-independent (dot2)."""
+    return jnp.sqrt(dot2(v, v))
 
 
 def wrap_angle(a):

@@ -6,11 +6,13 @@ Positions are in metres on the fine grid's frame; route fields live on a coarse 
 
 from __future__ import annotations
 
+import math
+
 import flax.struct
 import jax
 import jax.numpy as jnp
 
-from envs.geometry import cell_of, disk_clear, wrap_angle
+from envs.geometry import cell_of, disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
 
 __all__ = ["HumanState", "init_humans", "step_humans", "replay_humans"]
 
@@ -53,8 +55,8 @@ def _descend(field, xy, step, cell_m):
     rk, ck = _neighbours(field, r, c)
     target = jnp.array([ck, rk], jnp.float32) * cell_m
     d = target - xy
-    dist = jnp.linalg.norm(d)
-    new = jnp.where(dist <= step, target, xy + d / jnp.maximum(dist, 1e-9) * step)
+    dist = norm2(d)
+    new = jnp.where(dist <= step, target, xy + mul_exact_terms(d / jnp.maximum(dist, 1e-9), step))
     return new, target, field[r, c]
 
 
@@ -65,7 +67,7 @@ def _path_heading(field, xy, heading, cell_m, n: int = 5):
     for _ in range(n):
         r, c = _neighbours(field, r, c)
     d = jnp.array([c, r], jnp.float32) * cell_m - xy
-    return jnp.where(jnp.linalg.norm(d) > 1e-3, jnp.arctan2(d[1], d[0]), heading)
+    return jnp.where(norm2(d) > 1e-3, jnp.arctan2(d[1], d[0]), heading)
 
 
 def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) -> HumanState:
@@ -83,7 +85,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
             cand, target, _ = _descend(field, xy, sub, cell_m)
             ok = disk_clear(ep.clear_m, res, cand, hc.radius_m)
             # between two walkable coarse centres the conservative test can fail: snap instead
-            xy = jnp.where(ok, cand, jnp.where(jnp.linalg.norm(target - xy) <= 1.5 * sub, target, xy))
+            xy = jnp.where(ok, cand, jnp.where(norm2(target - xy) <= 1.5 * sub, target, xy))
         return xy, _path_heading(field, hs.xy[i], hs.heading[i], cell_m)
 
     prop, want = jax.vmap(move_one)(jnp.arange(N))
@@ -102,7 +104,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
     # anyone, nor toward someone close ahead.
     if hc.react_to_robot:
         rrel = robot_xy[None, :] - hs.xy
-        near_robot = (jnp.einsum("id,id->i", motion, rrel) > 0) & (jnp.linalg.norm(rrel, axis=-1) < 1.0)
+        near_robot = (dot2(motion, rrel) > 0) & (norm2(rrel) < 1.0)
     else:
         near_robot = jnp.zeros(N, bool)
     idx = jnp.arange(N)
@@ -110,9 +112,9 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
     def settle(i, carry):
         xy, blocked = carry
         others = valid & (idx != i)
-        d_new = jnp.linalg.norm(prop[i][None] - xy, axis=-1)
+        d_new = norm2(prop[i][None] - xy)
         rel = xy - hs.xy[i][None]
-        ahead = (rel @ motion[i] > 0) & (jnp.linalg.norm(rel, axis=-1) < 0.8)
+        ahead = (dot2(rel, motion[i][None]) > 0) & (norm2(rel) < 0.8)
         b = jnp.any(others & ((d_new < 2 * hc.radius_m + 0.05) | ahead)) | near_robot[i]
         xy = xy.at[i].set(jnp.where(walk[i] & ~b, prop[i], xy[i]))
         return xy, blocked.at[i].set(b)
@@ -127,10 +129,10 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
         heading = jnp.where(moving, wrap_angle(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
     else:
         mv = xy - hs.xy
-        heading = jnp.where(jnp.linalg.norm(mv, axis=-1) > 1e-6, jnp.arctan2(mv[:, 1], mv[:, 0]), hs.heading)
+        heading = jnp.where(norm2(mv) > 1e-6, jnp.arctan2(mv[:, 1], mv[:, 0]), hs.heading)
     # arrival: within 0.15 m of the target waypoint -> stand, then walk to the next one
     tgt_xy = ep.human_wp[idx, hs.target]
-    arrived = jnp.linalg.norm(xy - tgt_xy, axis=-1) < 0.15
+    arrived = norm2(xy - tgt_xy) < 0.15
     waited = jnp.where(walk & blocked, hs.waited + 1, 0)
     reroute = waited > 10  # a stand-off: give up this waypoint
     nxt = (arrived | reroute) & moving
@@ -151,6 +153,27 @@ REPEL_RANGE_M = 2.0  # the released benchmark's human-human avoidance: neighbour
 REPEL_COS = 0.5  # in front: cos(angle between the heading and the neighbour) > 0.5
 REPEL_GAIN = 8.0  # push 8 v exp(-d^2 / REPEL_SCALE_M2) away from each
 REPEL_SCALE_M2 = 8.0
+# Taylor coefficients 1/k!, k = 0..9: on [-0.5, 0] the truncation error is below 3e-10.
+_EXP_COEF = tuple(1.0 / math.factorial(k) for k in range(10))
+
+
+def exp_small(x):
+    """exp(x) for x in [-0.5, 0] (clipped to it), from multiplies and adds only.
+
+    XLA:CPU's exp gives different float32 bits for the same input depending on how a loop is
+    vectorised (arrays of 3, 5, 7 elements against 1, 2, 4, 8 or more), so under it a result would
+    change with the episodes per device. Horner's rule uses only fused multiply-adds, which XLA
+    emits the same way for every shape. Within 2 ulp of exp on the interval."""
+    x = jnp.clip(x, -0.5, 0.0)
+    acc = jnp.full_like(x, _EXP_COEF[-1])
+    for c in _EXP_COEF[-2::-1]:
+        acc = acc * x + c
+    return acc
+
+
+def push_decay(d):
+    """exp(-d^2 / 8) of the released push for distances d [m] below 2 m (any shape)."""
+    return exp_small(-d * d / REPEL_SCALE_M2)
 
 
 def repel_step(hs, ep, prop, walk, valid, hc, res):
@@ -161,17 +184,20 @@ def repel_step(hs, ep, prop, walk, valid, hc, res):
     apart. Returns (xy [N, 2], blocked bool[N]: never, no stand-offs)."""
     N = hs.xy.shape[0]
     motion = prop - hs.xy
-    v = jnp.linalg.norm(motion, axis=-1)
+    v = norm2(motion)
     u = motion / jnp.maximum(v, 1e-9)[:, None]
     rel = hs.xy[None, :, :] - hs.xy[:, None, :]  # [i, j]: x_j - x_i
-    d = jnp.linalg.norm(rel, axis=-1)
+    d = norm2(rel)
     unit = rel / jnp.maximum(d, 1e-9)[..., None]
     facing = jnp.stack([jnp.cos(hs.heading), jnp.sin(hs.heading)], -1)
-    ahead = jnp.einsum("ijd,id->ij", unit, facing) > REPEL_COS
+    ahead = dot2(unit, facing[:, None, :]) > REPEL_COS
     near = valid[None, :] & ~jnp.eye(N, dtype=bool) & (d < REPEL_RANGE_M) & ahead & (d > 1e-9)
-    w = jnp.where(near, REPEL_GAIN * v[:, None] * jnp.exp(-d * d / REPEL_SCALE_M2), 0.0)
-    want = v[:, None] * u - jnp.einsum("ij,ijd->id", w, unit)
-    n = jnp.linalg.norm(want, axis=-1)
+    w = jnp.where(near, REPEL_GAIN * v[:, None] * push_decay(d), 0.0)
+    push = mul_exact_terms(w[:, 0, None], unit[:, 0])
+    for j in range(1, N):  # a fixed order of the sum over neighbours (a reduction's is not)
+        push = push + mul_exact_terms(w[:, j, None], unit[:, j])
+    want = mul_exact_terms(v[:, None], u) - push
+    n = norm2(want)
     step = jnp.where((n > 1e-9)[:, None], want / jnp.maximum(n, 1e-9)[:, None] * v[:, None], 0.0)
     cand = hs.xy + step
     ok = disk_clear(ep.clear_m, res, cand, hc.radius_m)
@@ -188,7 +214,7 @@ def replay_humans(ep, t, prev: HumanState | None = None) -> HumanState:
     xy = ep.replay_xy[t]
     nxt = ep.replay_xy[jnp.minimum(t + 1, T1 - 1)]
     d = jnp.where((t + 1 < T1), nxt - xy, xy - ep.replay_xy[jnp.maximum(t - 1, 0)])
-    moving = jnp.linalg.norm(d, axis=-1) > 1e-4
+    moving = norm2(d) > 1e-4
     old = jnp.zeros(xy.shape[0]) if prev is None else prev.heading
     heading = jnp.where(moving, jnp.arctan2(d[:, 1], d[:, 0]), old)
     N = xy.shape[0]

@@ -77,6 +77,22 @@ def _repel_numpy(xy, heading, prop, walk, valid):
     return out
 
 
+def test_the_push_decay_is_exp_from_multiply_adds_only():
+    """The push's exp(-d^2/8) for d < 2 m: within 2 ulp of exp, computed without XLA's exp (on
+    XLA:CPU that rounds differently with the vector width in some programs: arrays of 3, 5 or 7
+    elements against 1, 2, 4 or 8; results must not change with the slots per device)."""
+    import jax
+
+    d = np.linspace(0.0, 2.0, 40001, dtype=np.float32)
+    got = np.asarray(jax.jit(hm.push_decay)(d))
+    true = np.exp(-d.astype(np.float64) ** 2 / 8.0)
+    assert np.max(np.abs(got - true) / np.spacing(true.astype(np.float32))) <= 2.0
+    prims = {e.primitive.name for e in jax.make_jaxpr(hm.push_decay)(d).jaxpr.eqns}
+    assert prims <= {"mul", "add", "div", "neg", "clamp", "max", "min", "pjit", "jit", "broadcast_in_dim",
+                     "convert_element_type", "sub"}, prims
+    assert float(hm.exp_small(np.float32(-3.0))) == float(hm.exp_small(np.float32(-0.5)))  # clipped
+
+
 def test_repelled_humans_step_aside_at_their_speed_as_the_rule_says():
     rng = np.random.default_rng(0)
     n = 5

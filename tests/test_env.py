@@ -351,3 +351,36 @@ def test_path_psc_bumps_and_step_limit_against_a_trace(env):
     # step limit: no episode runs past max_steps, and one still running there ends at it
     assert t.max() == env.cfg.max_steps
     assert np.all(t[:, -1] <= env.cfg.max_steps)
+
+
+def _split_np(x):
+    hi = (x.view(np.uint32) & np.uint32(0xFFFFF000)).view(np.float32)
+    return hi, (x - hi).astype(np.float32)
+
+
+def test_norm_and_dot_give_the_unfused_bits_whatever_xla_fuses():
+    """geometry.dot2 / norm2 / mul_exact_terms: every product is exact, so XLA's FMAs (which
+    product of a0 b0 + a1 b1 it keeps unrounded depends on the compiled loop, and changed
+    min_human_m with the slots per device) cannot change a bit: the jitted results equal NumPy's
+    unfused float32 evaluation of the same sums, and lie within 1.2 ulp (norm) of the exact
+    value. A plain norm (XLA fuses) or a 13-bit split (inexact products) fails the first check."""
+    from envs.geometry import dot2, mul_exact_terms, norm2
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform(-20, 20, (20000, 2)).astype(np.float32)
+    b = rng.uniform(-20, 20, (20000, 2)).astype(np.float32)
+
+    def prod_np(x, y):
+        xh, xl = _split_np(x)
+        yh, yl = _split_np(y)
+        return np.float32(xh * yh) + ((np.float32(xh * yl) + np.float32(xl * yh)) + np.float32(xl * yl))
+
+    want_dot = prod_np(a[:, 0], b[:, 0]) + prod_np(a[:, 1], b[:, 1])  # each term as dot2 sums it
+    got_dot = np.asarray(jax.jit(dot2)(a, b))
+    np.testing.assert_array_equal(got_dot.view(np.uint32), want_dot.astype(np.float32).view(np.uint32))
+    np.testing.assert_array_equal(np.asarray(jax.jit(mul_exact_terms)(a, b)).view(np.uint32),
+                                  prod_np(a, b).astype(np.float32).view(np.uint32))
+    got = np.asarray(jax.jit(norm2)(a)).astype(np.float64)
+    exact = np.sqrt((a.astype(np.float64) ** 2).sum(-1))
+    assert np.max(np.abs(got - exact) / np.spacing(exact.astype(np.float32))) <= 1.2
+    assert float(norm2(jnp.array([3.0, -4.0]))) == 5.0 and float(norm2(jnp.zeros(2))) == 0.0

@@ -51,9 +51,9 @@ def test_unknown_preset_is_refused_with_the_names():
 def test_presets_follow_the_released_rules_or_keep_snmaps_by_name():
     """socialnav_map and falcon on the released benchmark's rules (shared notes: the 1.1 m body,
     geodesic distances, A* within 15 degrees and forced forward, 7% of starts inside the
-    footprint; not yet its human-human push, which is not batch-independent); each ``_blocking`` twin is its sibling on snmap's own rules, which
-    are the configs' defaults; the other presets keep snmap's rules."""
-    rules = {"robot.body_length_m": (1.1, 0.0), "humans.avoidance": ("block", "block"),  # the push: not yet
+    footprint, humans pushed by humans); each ``_blocking`` twin is its sibling on snmap's own
+    rules, which are the configs' defaults; the other presets keep snmap's rules."""
+    rules = {"robot.body_length_m": (1.1, 0.0), "humans.avoidance": ("repel", "block"),
              "humans.start_in_footprint": (0.07, 0.0), "geodesic_metrics": (True, False),
              "astar_tolerance_deg": (15.0, 0.0), "astar_forced_forward": (True, False)}
 
@@ -69,7 +69,7 @@ def test_presets_follow_the_released_rules_or_keep_snmaps_by_name():
     for name in ("socialnav_map", "falcon"):
         twin, cfg = preset(name + "_blocking"), preset(name)
         strip = dict(robot=dataclasses.replace(cfg.robot, body_length_m=0.0),
-                     humans=dataclasses.replace(cfg.humans, start_in_footprint=0.0,
+                     humans=dataclasses.replace(cfg.humans, start_in_footprint=0.0, avoidance="block",
                                                 area_per_human_m2=35.0),  # calibrated per rule set
                      geodesic_metrics=False, astar_tolerance_deg=0.0, astar_forced_forward=False)
         assert dataclasses.replace(cfg, **strip) == twin

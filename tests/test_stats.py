@@ -81,3 +81,58 @@ def test_summarise_of_one_and_two_episodes_and_seeds():
     x, seed_of = np.random.default_rng(1).random(50), np.zeros(50, int)
     boot = stats.bootstrap_means(x, seed_of)
     assert stats.summarise(x, seed_of)["boot95"] == [float(np.percentile(boot, 2.5)), float(np.percentile(boot, 97.5))]
+
+
+def test_float32_episode_metrics_are_summarised_in_float64():
+    """The simulator's per-episode values are float32; the means, spreads, intervals and p-values
+    must be those of their float64 values (a float32 sum of 3,000 Final values is off in the 7th
+    digit, which a paired difference of two close methods would carry into its p-value)."""
+    rng = np.random.default_rng(8)
+    a = rng.uniform(0, 1, 3000).astype(np.float32)
+    b = (a + rng.normal(0.003, 0.05, 3000)).astype(np.float32)
+    seed_of = np.repeat(np.arange(3), 1000)
+    s32, s64 = stats.summarise(a, seed_of), stats.summarise(a.astype(np.float64), seed_of)
+    p32, p64 = stats.paired(a, b, seed_of), stats.paired(a.astype(np.float64), b.astype(np.float64), seed_of)
+    for got, want in ((s32, s64), (p32, p64)):
+        for k, v in want.items():
+            np.testing.assert_allclose(got[k], v, rtol=1e-13, atol=0, err_msg=k)
+    assert p64["mean"] == float(np.mean(a.astype(np.float64) - b.astype(np.float64)))
+
+
+def _hand_summary():
+    """Two methods with hand-picked values (fractions), the second paired with the first."""
+    def m(mean, sd, lo, hi):
+        return {"mean": mean, "seed_std": sd, "boot95": [lo, hi]}
+
+    a = {k: m(v, 0.01, v - 0.02, v + 0.03) for k, v in zip(stats.METRICS, [0.5, 0.4567, 0.9, 0.25, 0.61234])}
+    b = {k: m(v, 0.0, v - 0.01, v + 0.01) for k, v in zip(stats.METRICS, [0.125, 0.1, 0.8, 0.75, 0.3])}
+    b["paired_vs"] = {"a_x": {k: {"mean": -0.375 if k == "SR" else 0.5, "boot95": [-0.4, -0.35] if k == "SR" else
+                                  [0.25, 0.75], "p": 0.000123 if k == "SR" else 0.5} for k in stats.METRICS}}
+    return {"a_x": a, "b&c%": b}
+
+
+def test_tables_print_the_hand_made_summary_in_the_papers_columns():
+    s = _hand_summary()
+    head = "| method | SR | SPL | PSC | H-Coll | Final |\n|---|---|---|---|---|---|"
+    assert stats.markdown_table(s) == (head + "\n| a_x | 50.00 | 45.67 | 90.00 | 25.00 | 61.23 |"
+                                       "\n| b&c% | 12.50 | 10.00 | 80.00 | 75.00 | 30.00 |")
+    assert stats.markdown_table(s, seeds=2).splitlines()[2] == \
+        "| a_x | 50.00 ± 1.00 | 45.67 ± 1.00 | 90.00 ± 1.00 | 25.00 ± 1.00 | 61.23 ± 1.00 |"
+    assert stats.intervals_table(s) == ("95% bootstrap intervals over episodes (x100):\n\n" + head +
+                                        "\n| a_x | [48.0, 53.0] | [43.7, 48.7] | [88.0, 93.0] | [23.0, 28.0] | [59.2, 64.2] |"
+                                        "\n| b&c% | [11.5, 13.5] | [9.0, 11.0] | [79.0, 81.0] | [74.0, 76.0] | [29.0, 31.0] |")
+    pair = "+50.00 [+25.00, +75.00] p=0.5"
+    assert stats.paired_table(s, "a_x") == (
+        "Paired difference from a_x (same episodes, x100, [95% bootstrap interval], p):\n\n" + head +
+        f"\n| b&c% | -37.50 [-40.00, -35.00] p=0.00012 | {pair} | {pair} | {pair} | {pair} |")
+    tex = stats.latex_table(s, seeds=1, caption="Table_1 & 50%").splitlines()
+    assert tex[:6] == [r"\begin{table}[t]", r"\centering", r"\begin{tabular}{lccccc}", r"\toprule",
+                       r"Method & SR $\uparrow$ & SPL $\uparrow$ & PSC $\uparrow$ & H-Coll $\downarrow$ & Final $\uparrow$ \\",
+                       r"\midrule"]
+    assert tex[6:] == [r"a\_x & 50.00 & 45.67 & 90.00 & 25.00 & 61.23 \\", r"b\&c\% & 12.50 & 10.00 & 80.00 & 75.00 & 30.00 \\",
+                       r"\bottomrule", r"\end{tabular}", r"\caption{Table\_1 \& 50\%}", r"\end{table}"]
+    assert stats.latex_table(s, seeds=2).splitlines()[6] == \
+        r"a\_x & 50.00 $\pm$ 1.00 & 45.67 $\pm$ 1.00 & 90.00 $\pm$ 1.00 & 25.00 $\pm$ 1.00 & 61.23 $\pm$ 1.00 \\"
+    default = stats.latex_table(s)  # one seed, no caption
+    assert "caption" not in default and default.endswith("\\end{table}\n") and default.splitlines()[6] == tex[6]
+    assert stats._tex_escape("a\\b") == r"a\textbackslash{}b"

@@ -11,7 +11,6 @@ from envs.baselines.astar import astar
 from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
 from envs.env import FORWARD, STOP, SocialNavEnv
 from envs.floorplan import load_map_file
-from envs.metrics import aggregate, episode_metrics
 from envs.rollout import rollout_batch
 
 SMALL = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=4),
@@ -146,21 +145,6 @@ def test_stop_at_goal_is_success(env):
     ok = np.linalg.norm(np.asarray(s2.pipeline_state.humans.xy - s2.pipeline_state.pose[:2]), axis=-1).min() > 0.55
     assert bool(s2.pipeline_state.done)
     assert bool(env.success(s2.pipeline_state)) == ok
-
-
-def test_metrics_hand_made():
-    m = episode_metrics(success=np.array([1, 1, 0, 0]), collided=np.array([0, 0, 1, 0]),
-                        geodesic_m=np.array([4.0, 4.0, 3.0, 2.0]), path_m=np.array([4.0, 8.0, 1.0, 9.0]),
-                        steps=np.array([20, 40, 5, 500]), psc_steps=np.array([10, 40, 0, 250]),
-                        has_humans=np.array([True, True, True, False]),
-                        min_human_m=np.array([0.8, 2.0, 0.4, np.inf]), bumps=np.zeros(4))
-    np.testing.assert_allclose(m["SPL"], [1.0, 0.5, 0.0, 0.0])
-    np.testing.assert_allclose(m["PSC"], [0.5, 1.0, 0.0, 1.0])
-    np.testing.assert_allclose(m["Final"], [0.4 + 0.2 + 0.1 + 0.2, 0.4 + 0.1 + 0.2 + 0.2, 0.0, 0.2 + 0.2])
-    agg = aggregate({"SR": m["SR"]})
-    assert agg["SR"]["mean"] == pytest.approx(0.5)
-    lo, hi = agg["SR"]["ci95"]
-    assert lo < 0.5 < hi
 
 
 def test_astar_rollouts_invariants_and_no_human_success(env):

@@ -225,8 +225,9 @@ PRESETS = {
     # on the released benchmark's rules; recalibrated to 40 m^2 per human under them (A* collided
     # in 53.1 / 56.8 / 62.1% of the calibration's episode sets at 35: docs/results.md)
     "socialnav_map": _with(RELEASED_RULES, humans={"area_per_human_m2": 40.0}),
-    # Falcon's current baseline configs: the same, with 4.77 deg turns (ang_speed 10)
-    "falcon": _with(RELEASED_RULES, robot={"turn_deg": 4.77}),
+    # Falcon's current baseline configs: the same, with 4.77 deg turns (ang_speed 10); recalibrated
+    # to 40 m^2 per human as well (A* collided in 61.9% of one calibration set at 35: docs/results.md)
+    "falcon": _with(RELEASED_RULES, robot={"turn_deg": 4.77}, humans={"area_per_human_m2": 40.0}),
     # the two above on snmap's own rules before the benchmark's were measured (humans blocked by
     # humans, two disks, straight-line distances, A* within one turn step, starts 2 m apart),
     # kept so that the results measured on them reproduce

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["clearance", "cell_of", "disk_clear", "random_cell", "norm2", "dot2"]
+__all__ = ["clearance", "cell_of", "disk_clear", "random_cell", "norm2", "dot2", "mul_exact_terms"]
 
 
 def _split(x):
@@ -24,13 +24,7 @@ def dot2(a, b):
     the last bit with the slots per device (measured: a human's closest distance 0.7505692 against
     0.7505693). Here every product is of 12-bit halves and so exact: fused or not, each add rounds
     the same exact terms, in a fixed order."""
-    ah, al = _split(jnp.asarray(a, jnp.float32))
-    bh, bl = _split(jnp.asarray(b, jnp.float32))
-
-    def one(k):
-        return ah[..., k] * bh[..., k] + ((ah[..., k] * bl[..., k] + al[..., k] * bh[..., k]) + al[..., k] * bl[..., k])
-
-    return one(0) + one(1)
+    return mul_exact_terms(a[..., 0], b[..., 0]) + mul_exact_terms(a[..., 1], b[..., 1])
 
 
 def mul_exact_terms(a, b):

@@ -1,6 +1,7 @@
 """Table II from an ablation's per-episode results: pairing, verdicts and the written files."""
 
 import json
+import zlib
 
 import numpy as np
 import pytest
@@ -14,7 +15,8 @@ def _csv(finals: dict, n=40, seeds=(0, 1)):
     """An episodes.csv whose Final per (method, seed, episode) is finals[method](rng); other metrics 0."""
     lines = ["method,seed,episode," + ",".join(COLS)]
     for m, f in finals.items():
-        rng = np.random.default_rng(abs(hash(m)) % 2**32)
+        # crc32, not hash(): str hashes change per process (PYTHONHASHSEED), and so did this test
+        rng = np.random.default_rng(zlib.crc32(m.encode()))
         for s in seeds:
             for e in range(n):
                 lines.append(f"{m},{s},{e},0,0,0,0,{f(rng, s, e):.6g}")
@@ -39,7 +41,8 @@ def test_report_pairs_each_variant_with_its_own_full_method_on_common_episodes()
     finals = {"socialnav_map": base,
               "socialnav_map/no_intermediate_goal": lambda rng, s, e: base(rng, s, e) - 0.05,  # reproduces
               "socialnav_map/no_history": lambda rng, s, e: base(rng, s, e) + 0.05,  # contradicts
-              "socialnav_map/no_orientation": lambda rng, s, e: base(rng, s, e) + rng.normal(0, 0.3),  # unresolved
+              # zero mean by construction, wide spread: the interval holds 0 whatever the draw
+              "socialnav_map/no_orientation": lambda rng, s, e: base(rng, s, e) + 0.3 * (-1) ** e,  # unresolved
               "socialnav_map/no_fusion": lambda rng, s, e: base(rng, s, e) - 0.01 * (e % 3),
               "socialnav_map/no_dynamic_obstacles": lambda rng, s, e: base(rng, s, e) - 0.2}
     text = _csv(finals)

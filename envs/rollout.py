@@ -208,6 +208,11 @@ def _layout(E: int, slots: int, devices: int | None):
     return n_proc, proc, n_dev, e_loc, s_loc
 
 
+def _bucket(n: int) -> int:
+    """The buffer size that holds n episodes: the next power of two, at least 8."""
+    return max(8, 1 << (int(n) - 1).bit_length())
+
+
 def _programs(env, policy, record, s_loc, n_dev):
     if not policy.reads_depth:
         env = env.without_depth()
@@ -238,9 +243,15 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     first = proc * n_dev * e_loc  # this process's blocks: global devices proc * n_dev ... + n_dev - 1
     keys = keys[first:first + n_dev * e_loc]
     pad = n_dev * e_loc - int(keys.shape[0])
+    fill = keys[:1] if keys.shape[0] else jnp.zeros((1, 2), jnp.uint32)
     if pad:
-        fill = keys[:1] if keys.shape[0] else jnp.zeros((1, 2), jnp.uint32)
         keys = jnp.concatenate([keys, jnp.broadcast_to(fill, (pad,) + fill.shape[1:]).astype(keys.dtype)])
+    # Each device's block of e_loc episodes sits in a buffer of e_buf (a power of two): runs of
+    # 100 or 128 episodes, or 2, 3 or 4, share one compiled program; the padding never starts.
+    e_buf = _bucket(e_loc)
+    keys = keys.reshape((n_dev, e_loc) + keys.shape[1:])
+    keys = jnp.concatenate([keys, jnp.broadcast_to(fill.astype(keys.dtype), (n_dev, e_buf - e_loc) + keys.shape[2:])],
+                           axis=1).reshape((n_dev * e_buf,) + keys.shape[2:])
     n_valid = np.clip(E - e_loc * (proc * n_dev + np.arange(n_dev)), 0, e_loc).astype(np.int32)
     init, segment = _programs(env, policy, record, s_loc, n_dev)
     carry = init(keys, n_valid, policy.params)
@@ -263,7 +274,10 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
             raise RuntimeError(f"episode pool stalled: {E - int(done)} of {E} episodes unfinished after "
                                f"{int(t.max())} loop steps (at most {most}); this is a bug in the pool")
         stepped = moved
-    out = jax.tree_util.tree_map(np.asarray, carry.out)  # every leaf is per episode: [n_dev * e_loc, ...]
+    # every leaf is per episode: [n_dev * e_buf, ...] -> each block's first e_loc: [n_dev * e_loc, ...]
+    out = jax.tree_util.tree_map(
+        lambda x: np.asarray(x).reshape((n_dev, e_buf) + x.shape[1:])[:, :e_loc].reshape((n_dev * e_loc,) + x.shape[1:]),
+        carry.out)
     if n_proc > 1:
         out = jax.tree_util.tree_map(lambda x: _allgather(x, tiled=True), out)
     out = jax.tree_util.tree_map(lambda x: x[:E], out)

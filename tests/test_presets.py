@@ -322,6 +322,22 @@ def test_reacting_humans_wait_for_the_robot_close_ahead(react, rule):
     assert float(jnp.linalg.norm(hs3.xy[0] - hs.xy[0])) > 0.05
 
 
+def test_episode_counts_share_one_program_and_keep_their_results(pool_env, pool_astar):
+    """Each device's episodes sit in a power-of-two buffer: 4 and 7 episodes on 3 slots (2 per
+    device) run one compiled program, and episode i's result is the same in either run."""
+    from envs import rollout
+
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(7))
+    a = run_episodes(pool_env, pool_astar, keys[:4], slots=3, record=True)
+    b = run_episodes(pool_env, pool_astar, keys, slots=3, record=True)
+    _, segment = rollout._programs(pool_env, pool_astar, True, 2, 2)
+    assert segment._cache_size() == 1
+    assert [rollout._bucket(n) for n in (1, 2, 8, 9, 500)] == [8, 8, 8, 16, 512]
+    for k in ("steps", "path_m", "success", "min_human_m", "robot", "actions"):
+        np.testing.assert_array_equal(a[k], b[k][:4], err_msg=k)
+    assert a["steps"].shape == (4,) and b["robot"].shape[0] == 7
+
+
 @pytest.mark.parametrize("bug", ["loses finished episodes", "never ends an episode"])
 def test_a_broken_pool_fails_instead_of_spinning(pool_env, pool_astar, monkeypatch, bug):
     from envs import rollout

@@ -22,7 +22,21 @@ def pytest_configure(config):
     if os.environ.get("SNMAP_TEST_NOCACHE"):
         return
 
-    path = os.environ.get("SNMAP_TEST_CACHE") or tempfile.mkdtemp(prefix="snmap-test-jax-")
+    path = os.environ.get("SNMAP_TEST_CACHE")
+    if not path:
+        path = tempfile.mkdtemp(prefix="snmap-test-jax-")
+        config._snmap_made_cache = path  # removed at the end (runs left hundreds of them in /tmp)
+    # pytest-xdist's workers start after this runs in the controller and inherit the variable:
+    # every worker reads and writes the one folder
+    os.environ["SNMAP_TEST_CACHE"] = path
     os.environ["SNMAP_CACHE_DIR"] = path  # the CLI tests' `main()` sets the same folder
     jax.config.update("jax_compilation_cache_dir", path)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def pytest_unconfigure(config):
+    import shutil
+
+    made = getattr(config, "_snmap_made_cache", None)
+    if made:
+        shutil.rmtree(made, ignore_errors=True)

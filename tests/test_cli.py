@@ -114,7 +114,8 @@ def test_importing_prints_nothing():
 
 def test_paired_difference_and_episode_csv(tmp_path):
     out = tmp_path / "p"
-    argv = ["evaluate", "--preset", "fast_crowd", "--methods", "astar,socialnav_map/no_dynamic_obstacles",
+    # astar and socialnav_map on fast_crowd, 2 slots: the programs the evaluate and sweep tests compile
+    argv = ["evaluate", "--preset", "fast_crowd", "--methods", "astar,socialnav_map",
             "--episodes", "3", "--batch", "2", "--seed", "1", "--paired-with", "astar", "--out", str(out)]
     assert main(argv) == 0
     doc = json.loads((out / "results.json").read_text())
@@ -126,10 +127,10 @@ def test_paired_difference_and_episode_csv(tmp_path):
     per = {}
     for r in rows:
         per.setdefault(r["method"], []).append(float(r["Final"]))
-    d = doc["methods"]["socialnav_map/no_dynamic_obstacles"]["paired_vs"]["astar"]["Final"]
-    want = np.mean(np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"]))
+    d = doc["methods"]["socialnav_map"]["paired_vs"]["astar"]["Final"]
+    want = np.mean(np.array(per["socialnav_map"]) - np.array(per["astar"]))
     assert d["mean"] == pytest.approx(want, abs=1e-5)
-    diff = np.array(per["socialnav_map/no_dynamic_obstacles"]) - np.array(per["astar"])
+    diff = np.array(per["socialnav_map"]) - np.array(per["astar"])
     se = diff.std(ddof=1) / np.sqrt(len(diff))  # from the CSV (6 digits): the paired interval and test
     assert d["ci95"] == pytest.approx([want - 1.96 * se, want + 1.96 * se], abs=1e-5)
     if se > 0:

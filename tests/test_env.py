@@ -149,7 +149,8 @@ def test_stop_at_goal_is_success(env):
 
 def test_astar_rollouts_invariants_and_no_human_success(env):
     keys = jax.random.split(jax.random.PRNGKey(11), 8)
-    out = rollout_batch(env, astar(env.res), keys)
+    # recorded, 3 slots: the program the no-depth test below compiles (one fewer to build)
+    out = rollout_batch(env, astar(env.res), keys, record=True, slots=3)
     m = out["metrics"]
     assert np.all(m["SPL"] <= m["SR"] + 1e-6)
     assert np.all((m["PSC"] >= 0) & (m["PSC"] <= 1))

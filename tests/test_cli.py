@@ -43,8 +43,9 @@ def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
 
 def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
-    # fast_crowd, 4 episodes, 2 slots: the programs test_paired_difference_and_episode_csv compiles
-    common = ["evaluate", "--methods", "astar", "--preset", "fast_crowd", "--episodes", "4", "--batch", "2",
+    # fast_crowd, 2 slots per device: the programs the paired and sweep tests and the explore
+    # notebook's test compile
+    common = ["evaluate", "--methods", "astar", "--preset", "fast_crowd", "--episodes", "4", "--batch", "4",
               "--seed", "3"]
     assert main(common + ["--out", str(a), "--save-episodes"]) == 0
     assert main(common + ["--out", str(b)]) == 0
@@ -114,9 +115,9 @@ def test_importing_prints_nothing():
 
 def test_paired_difference_and_episode_csv(tmp_path):
     out = tmp_path / "p"
-    # astar and socialnav_map on fast_crowd, 2 slots: the programs the evaluate and sweep tests compile
+    # astar and socialnav_map on fast_crowd, 2 slots per device: the evaluate and sweep tests' programs
     argv = ["evaluate", "--preset", "fast_crowd", "--methods", "astar,socialnav_map",
-            "--episodes", "3", "--batch", "2", "--seed", "1", "--paired-with", "astar", "--out", str(out)]
+            "--episodes", "3", "--batch", "4", "--seed", "1", "--paired-with", "astar", "--out", str(out)]
     assert main(argv) == 0
     doc = json.loads((out / "results.json").read_text())
     assert doc["preset"] == "fast_crowd" and doc["scenario"]["config"]["robot"]["forward_m"] == 0.25
@@ -139,7 +140,7 @@ def test_paired_difference_and_episode_csv(tmp_path):
 
 def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, capsys):
     out = tmp_path / "sw"
-    argv = ["sweep", "--r-human", "0.25", "--alpha", "0.5,1.0", "--episodes", "2", "--batch", "2",
+    argv = ["sweep", "--r-human", "0.25", "--alpha", "0.5,1.0", "--episodes", "3", "--batch", "4",
             "--preset", "fast_crowd", "--seed", "2", "--out", str(out)]
     assert main(argv) == 0
     rows = (out / "sweep.csv").read_text().strip().splitlines()

@@ -28,7 +28,7 @@ from jax.sharding import Mesh, PartitionSpec
 
 from envs.metrics import episode_metrics
 
-__all__ = ["MAX_REDRAWS", "reset_with_redraws", "rollout_batch", "run_episodes"]
+__all__ = ["MAX_REDRAWS", "POOLS", "default_pool", "reset_with_redraws", "rollout_batch", "run_episodes"]
 
 MAX_REDRAWS = 8  # an episode whose sampling failed (ep.ok False) is redrawn up to this often
 
@@ -93,9 +93,11 @@ def _result(env, sim, redraws, rec, summary=None, pstate=None):
     return res
 
 
-def _device_program(env, policy, record: bool, n_slots: int):
-    """(init, segment) for one device's block of episodes."""
+def _device_program(env, policy, record: bool, n_slots: int, pool: str = "serial"):
+    """(init, segment) for one device's block of episodes; ``pool``: "serial" (slots stepped one
+    after another, each behind a real branch) or "lockstep" (all slots vmapped, masked)."""
     T = env.cfg.max_steps
+    n_refill = max(1, -(-n_slots // 16))  # lockstep: slots refilled per loop step (resets vmapped)
 
     def new_slot(params, key, idx, active):
         st, redraws = reset_with_redraws(env, key)
@@ -172,22 +174,79 @@ def _device_program(env, policy, record: bool, n_slots: int):
             slots, out, nxt, n_fin = jax.lax.fori_loop(0, n_slots, one, (c.slots, c.out, c.next[0], jnp.int32(0)))
             return _Carry(slots=slots, out=out, next=nxt.reshape(1), done=c.done + n_fin, t=c.t + 1)
 
+        def body_lockstep(c: _Carry):
+            # Every slot steps at once (vmap); finished and empty slots compute too and are
+            # masked out. Refills: at most ``n_refill`` slots per loop step take the next
+            # pending episodes (their resets vmapped together, skipped when none is due), so a
+            # reset is not paid by every slot on every step.
+            tm = jax.tree_util.tree_map
+            slots = c.slots
+            act = slots.active
+            stepped = jax.vmap(lambda s: step_slot(params, s))(slots)
+
+            def pick(new, old):
+                return jnp.where(act.reshape(act.shape + (1,) * (new.ndim - 1)), new, old)
+
+            ep = slots.state.pipeline_state.ep  # the episode's constants: never written back
+            slots = tm(pick, stepped, slots)
+            slots = slots.replace(state=slots.state.replace(pipeline_state=slots.state.pipeline_state.replace(ep=ep)))
+            fin = act & slots.state.pipeline_state.done
+            res = jax.vmap(lambda s: _result(env, s.state.pipeline_state, s.redraws, s.rec, policy.summary,
+                                             s.pstate))(slots)
+            out = tm(lambda o, r: o.at[jnp.where(fin, slots.idx, E)].set(r, mode="drop"), c.out, res)
+            slots = slots.replace(active=act & ~fin)
+            nxt = c.next[0]
+            # the free slots, in slot order, take episodes nxt, nxt + 1, ... (at most n_refill)
+            free = ~slots.active
+            rank = jnp.cumsum(free.astype(jnp.int32)) - 1
+            take = free & (rank < n_refill) & (nxt + rank < n_valid)
+            n_take = jnp.sum(take.astype(jnp.int32))
+            where_k = jnp.nonzero(take, size=n_refill, fill_value=n_slots)[0]  # [K] slot of the k-th refill
+            ep_k = nxt + jnp.arange(n_refill, dtype=jnp.int32)
+
+            def refill(sl):
+                new = jax.vmap(lambda k, i: new_slot(params, k, i, True))(keys[jnp.minimum(ep_k, E - 1)], ep_k)
+                return tm(lambda x, y: x.at[where_k].set(y, mode="drop"), sl, new)
+
+            slots = jax.lax.cond(n_take > 0, refill, lambda sl: sl, slots)
+            n_fin = jnp.sum(fin.astype(jnp.int32))
+            return _Carry(slots=slots, out=out, next=(nxt + n_take).reshape(1), done=c.done + n_fin, t=c.t + 1)
+
         t_end = carry.t[0] + n_steps
         pending = lambda c: jnp.any(c.slots.active) | (c.next[0] < n_valid)  # noqa: E731
-        return jax.lax.while_loop(lambda c: (c.t[0] < t_end) & pending(c), body, carry)
+        return jax.lax.while_loop(lambda c: (c.t[0] < t_end) & pending(c),
+                                  body_lockstep if pool == "lockstep" else body, carry)
 
     return init, segment
 
 
-@functools.lru_cache(maxsize=16)
-def compiled_programs(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int, summary_fn=None):
-    """The jitted (init, segment) programs of the pool for a policy's init/act (and summary), cached
-    so that runs with equal arguments (hashable ``static_fn`` wrappers) share them."""
-    from envs.policy import Policy
+POOLS = ("serial", "lockstep")
 
-    init, segment = _device_program(env, Policy(init_fn, act_fn, summary=summary_fn), record, n_slots)
-    init_d = lambda k, n, p: init(k, n[0], p)  # noqa: E731
-    seg_d = lambda c, k, n, p, s: segment(c, k, n[0], p, s)  # noqa: E731
+
+def default_pool() -> str:
+    """The faster pool for the default backend: serial on CPU, lockstep on GPU and TPU."""
+    return "serial" if jax.default_backend() == "cpu" else "lockstep"
+
+
+@functools.lru_cache(maxsize=16)
+def compiled_programs(env, init_fn, act_fn, record: bool, n_slots: int, n_dev: int, summary_fn=None,
+                      pool: str = "serial", parallel: bool = False):
+    """The jitted (init, segment) programs of the pool for a policy's init/act (and summary), cached
+    so that runs with equal arguments (hashable ``static_fn`` wrappers) share them. ``parallel``:
+    trace inside ``parallel_vmap()`` (the solver's loops batch natively under the lockstep vmap)."""
+    from envs.policy import Policy
+    from sncore.eikonal import parallel_vmap
+
+    init, segment = _device_program(env, Policy(init_fn, act_fn, summary=summary_fn), record, n_slots, pool)
+
+    def init_d(k, n, p):
+        with parallel_vmap(parallel):
+            return init(k, n[0], p)
+
+    def seg_d(c, k, n, p, s):
+        with parallel_vmap(parallel):
+            return segment(c, k, n[0], p, s)
+
     if n_dev == 1:
         return jax.jit(init_d), jax.jit(seg_d, donate_argnums=0)
     mesh = Mesh(np.array(jax.local_devices()[:n_dev]), ("d",))
@@ -213,16 +272,17 @@ def _bucket(n: int) -> int:
     return max(8, 1 << (int(n) - 1).bit_length())
 
 
-def _programs(env, policy, record, s_loc, n_dev):
+def _programs(env, policy, record, s_loc, n_dev, pool="serial", parallel=False):
     if not policy.reads_depth:
         env = env.without_depth()
+    extra = {} if pool == "serial" and not parallel else {"pool": pool, "parallel": parallel}
     if policy.summary is None:  # (the common call, as the test of a broken pool replaces it)
-        return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev)
-    return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev, policy.summary)
+        return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev, **extra)
+    return compiled_programs(env, policy.init, policy.act, record, s_loc, n_dev, policy.summary, **extra)
 
 
 def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devices: int | None = None,
-                 segment_steps: int = 25, on_progress=None):
+                 segment_steps: int = 25, on_progress=None, pool: str | None = None, parallel: bool | None = None):
     """Run episode ``i`` from ``keys[i]`` for every i; numpy per-episode results.
 
     Args:
@@ -232,11 +292,22 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
         (-1 after the end), start, goal, human_valid, occupancy.
       devices: JAX devices to split the episodes over (default all, fewer when E is smaller).
       on_progress: called with the number of finished episodes after each segment.
+      pool: "serial" (slots stepped one after another behind real branches: the fast layout on
+        CPU) or "lockstep" (all slots of a device vmapped, finished ones masked: the layout for
+        GPUs); default ``default_pool()``. The results are the same.
+      parallel: lockstep only: the solver's loops batch natively (``parallel_vmap``) instead of
+        grid by grid; default on for GPU and TPU, off on CPU.
 
     Returns a dict of arrays [E, ...] (success, collided, geodesic_m, path_m, steps, psc_steps,
     has_humans, min_human_m, bumps, ok, redraws), ``summary_<name>`` for each value a policy's
     ``summary`` returns, plus ``metrics`` (``episode_metrics``).
     """
+    pool = default_pool() if pool is None else pool
+    if pool not in POOLS:
+        raise ValueError(f"pool must be one of {POOLS}; got {pool!r}")
+    parallel = (pool == "lockstep" and jax.default_backend() != "cpu") if parallel is None else bool(parallel)
+    if parallel and pool != "lockstep":
+        raise ValueError("parallel: only the lockstep pool batches the solver natively (pool='lockstep')")
     keys = jnp.asarray(keys)
     E = int(keys.shape[0])
     n_proc, proc, n_dev, e_loc, s_loc = _layout(E, slots, devices)
@@ -253,7 +324,7 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     keys = jnp.concatenate([keys, jnp.broadcast_to(fill.astype(keys.dtype), (n_dev, e_buf - e_loc) + keys.shape[2:])],
                            axis=1).reshape((n_dev * e_buf,) + keys.shape[2:])
     n_valid = np.clip(E - e_loc * (proc * n_dev + np.arange(n_dev)), 0, e_loc).astype(np.int32)
-    init, segment = _programs(env, policy, record, s_loc, n_dev)
+    init, segment = _programs(env, policy, record, s_loc, n_dev, pool, parallel)
     carry = init(keys, n_valid, policy.params)
     # a device takes at most one loop step per step of its episodes plus one per refill
     most = e_loc * (env.cfg.max_steps + 2) + 1

@@ -128,6 +128,7 @@ def bench_policy(env, batches, steps: int, seed: int = 0, ref_episodes: int = 2)
     from experiments.methods import method_registry
     from experiments.reference import ReferencePolicy
     from sncore import policy as snm
+    from sncore.eikonal import parallel_vmap
 
     pol = method_registry()["socialnav_map"](env)
     cfg = pol.params
@@ -151,13 +152,15 @@ def bench_policy(env, batches, steps: int, seed: int = 0, ref_episodes: int = 2)
         d = n_dev if b % n_dev == 0 else 1
 
         def run_all(f0, ob):
-            ps = jax.vmap(lambda o: snm.init(cfg, o))(f0)
+            # off the CPU the solver's loops batch natively (as in the lockstep pool)
+            with parallel_vmap(jax.default_backend() != "cpu"):
+                ps = jax.vmap(lambda o: snm.init(cfg, o))(f0)
 
-            def body(ps, o):
-                ps, a, _ = jax.vmap(lambda p, oo: snm.act(cfg, p, oo))(ps, o)
-                return ps, a
+                def body(ps, o):
+                    ps, a, _ = jax.vmap(lambda p, oo: snm.act(cfg, p, oo))(ps, o)
+                    return ps, a
 
-            return jax.lax.scan(body, ps, ob)[1]
+                return jax.lax.scan(body, ps, ob)[1]
 
         if d > 1:
             mesh = Mesh(np.array(jax.devices()[:d]), ("b",))
@@ -175,10 +178,10 @@ def bench_policy(env, batches, steps: int, seed: int = 0, ref_episodes: int = 2)
     return rows
 
 
-def bench_end_to_end(env, batches, steps: int, seed: int = 0):
+def bench_end_to_end(env, batches, steps: int, seed: int = 0, pools=("serial", "lockstep")):
     """Useful episode-steps/s (steps of unfinished episodes) of simulator + SocialNav-Map through
-    the episode pool: ``b`` slots running 2 b episodes capped at ``steps`` steps each. Compile time
-    = first run - second run of the same call; peak RSS of the process so far."""
+    the episode pool, for each pool: ``b`` slots running 2 b episodes capped at ``steps`` steps
+    each. Compile time = first run - second run of the same call; peak RSS of the process so far."""
     import dataclasses
     import resource
 
@@ -194,16 +197,17 @@ def bench_end_to_end(env, batches, steps: int, seed: int = 0):
     rows = []
     for b in batches:
         keys = episode_keys(seed, 2 * b)
-        times = []
-        for _ in range(2):
-            t = time.perf_counter()
-            out = run_episodes(env, pol, keys, slots=b)
-            times.append(time.perf_counter() - t)
-        useful = int(out["steps"].sum())
-        rows.append({"batch": b, "episodes": 2 * b, "useful_steps": useful,
-                     "steps_per_s": round(useful / times[1], 1), "compile_s": round(times[0] - times[1], 1),
-                     "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
-                     "devices": len(jax.devices())})
+        for pool in pools:
+            times = []
+            for _ in range(2):
+                t = time.perf_counter()
+                out = run_episodes(env, pol, keys, slots=b, pool=pool)
+                times.append(time.perf_counter() - t)
+            useful = int(out["steps"].sum())
+            rows.append({"batch": b, "pool": pool, "episodes": 2 * b, "useful_steps": useful,
+                         "steps_per_s": round(useful / times[1], 1), "compile_s": round(times[0] - times[1], 1),
+                         "peak_rss_mb": round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1),
+                         "devices": len(jax.devices())})
     return rows
 
 
@@ -216,6 +220,9 @@ def run(args) -> int:
     if not 1 <= args.steps <= 10000:
         raise ValueError(f"--steps must be in [1, 10000]; got {args.steps}")
     targets = ["policy", "end_to_end", "eikonal"] if args.target == "all" else [args.target]
+    pools = [p for p in args.pool.split(",") if p]
+    if not pools or any(p not in ("serial", "lockstep") for p in pools):
+        raise ValueError(f"--pool must list serial and/or lockstep; got {args.pool!r}")
     doc = {"meta": {"devices": len(jax.devices()), "jax": jax.__version__, "machine": platform.machine(),
                     "processor": platform.processor(), "cpus": os.cpu_count(), "seed": args.seed,
                     "steps": args.steps, "preset": args.preset}}
@@ -232,11 +239,15 @@ def run(args) -> int:
         for r in rows:
             print(f"| {r['batch']} | {r['jax_steps_per_s']:.1f} | {r['reference_steps_per_s']:.2f} | {r['ratio']:.1f} |")
     if "end_to_end" in targets:
-        doc["end_to_end"] = rows = bench_end_to_end(env, batches, args.steps, seed=args.seed)
+        doc["end_to_end"] = rows = bench_end_to_end(env, batches, args.steps, seed=args.seed, pools=pools)
         print(f"\nEnd to end (simulator + SocialNav-Map, episode pool), {len(jax.devices())} device(s)")
-        print("| slots | episodes | useful episode-steps/s | compile s | peak RSS MB |\n|---|---|---|---|---|")
+        print("| slots | pool | episodes | useful episode-steps/s | ratio to serial | compile s | peak RSS MB |\n"
+              "|---|---|---|---|---|---|---|")
+        ser = {r["batch"]: r["steps_per_s"] for r in rows if r["pool"] == "serial"}
         for r in rows:
-            print(f"| {r['batch']} | {r['episodes']} | {r['steps_per_s']:.1f} | {r['compile_s']:.1f} | {r['peak_rss_mb']:.0f} |")
+            ratio = f"{r['steps_per_s'] / ser[r['batch']]:.2f}" if r["batch"] in ser else "-"
+            print(f"| {r['batch']} | {r['pool']} | {r['episodes']} | {r['steps_per_s']:.1f} | {ratio} | "
+                  f"{r['compile_s']:.1f} | {r['peak_rss_mb']:.0f} |")
     if "eikonal" in targets:
         sizes = _positive_list(args.sizes, "--sizes", 8, 4096)
         eb = max(batches)
@@ -276,6 +287,7 @@ def add_parser(sub):
     p.add_argument("--preset", default="socialnav_map", help="benchmark preset of the environment")
     p.add_argument("--sizes", default="120,200,240,400", help="comma-separated grid sizes (cells), eikonal")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--pool", default="serial,lockstep", help="episode pools to compare, end_to_end")
     p.add_argument("--repeats", type=int, default=3, help="timed batched calls (best is kept), eikonal")
     p.add_argument("--json", default=None, help="write results to this JSON file")
     p.set_defaults(func=run)

@@ -9,7 +9,7 @@ import pathlib
 import numpy as np
 
 from experiments.files import OutLock, write_json, write_npz, write_text
-from experiments.flags import add_common, build_env, check_common
+from experiments.flags import add_common, build_env, check_common, pool_of, pool_suffix
 from experiments.hosts import agree
 from experiments.methods import method_registry, parse_params
 from experiments.points import episode_keys, fingerprint, hyper_json, load_point, method_digest, point_path, save_point
@@ -20,7 +20,7 @@ __all__ = ["episodes_csv", "evaluate", "run", "run_evaluation", "summarise_metri
 
 
 def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, hyper=None, tag: str = "",
-             params=None, points_dir=None, fingerprint: str = ""):
+             params=None, points_dir=None, fingerprint: str = "", pool=None):
     """Run each method on episodes 0..E-1 (key fold_in(PRNGKey(seed), i)); per-episode metrics.
 
     ``batch`` episodes are in flight at a time; a finished one hands its slot to the next.
@@ -45,7 +45,7 @@ def evaluate(env, methods, episodes: int, seed: int, batch: int, save_dir=None, 
         policy = reg[name](env, hyper)
         with Progress(episodes, f"{name} seed {seed}") as bar:
             out = run_episodes(env, policy, keys, slots=batch, record=save_dir is not None,
-                               on_progress=bar.set)
+                               on_progress=bar.set, pool=pool)
         results[name] = (out["metrics"], out)
         if point is not None:
             save_point(point, out)
@@ -82,12 +82,12 @@ def run_evaluation(args, methods, label: str = "evaluate"):
     OutLock.take(out)
     seeds = [args.seed + k for k in range(args.seeds)]
     per_seed = []
-    fp = fingerprint(env, args.episodes, hyper)
+    fp = fingerprint(env, args.episodes, hyper) + pool_suffix(args)
     for s in seeds:
         save = out if args.save_episodes else None
         per_seed.append(evaluate(env, methods, args.episodes, s, args.batch, save_dir=save, hyper=hyper,
                                  tag=f"-seed{s}" if len(seeds) > 1 else "", params=params,
-                                 points_dir=out / "points", fingerprint=fp))
+                                 points_dir=out / "points", fingerprint=fp, pool=pool_of(args)))
     seed_of = np.repeat(seeds, args.episodes)
     per = {m: {k: np.concatenate([r[m][0][k] for r in per_seed]) for k in METRICS + EXTRA} for m in methods}
     raw = {m: {k: np.concatenate([r[m][1][k] for r in per_seed]) for k in ("ok", "redraws")} for m in methods}

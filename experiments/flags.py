@@ -89,6 +89,9 @@ def check_common(args, methods):
         raise ValueError(f"--seeds must be in [1, 100]; got {args.seeds}")
     if not 1 <= args.batch <= 4096:
         raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
+    pool = getattr(args, "pool", None)
+    if pool is not None and pool not in ("serial", "lockstep"):
+        raise ValueError(f"--pool must be serial or lockstep; got {pool!r}")
     if getattr(args, "paired_with", None) and args.paired_with not in methods:
         raise ValueError(f"--paired-with must be one of --methods {methods}; got {args.paired_with!r}")
 
@@ -112,6 +115,9 @@ def add_common(p):
     p.add_argument("--humans-in-view", action="store_true",
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
     p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")
+    p.add_argument("--pool", default=None,
+                   help="episode pool: serial (slots one after another: the fast layout on CPU) or lockstep "
+                        "(all slots vmapped: for GPUs); default by backend (serial on CPU)")
     p.add_argument("--save-episodes", action="store_true", help="write DIR/episodes-<method>.npz")
     p.add_argument("--env", action="append", default=[], metavar="FIELD=VALUE",
                    help="simulator setting over the preset's, e.g. --env humans.avoidance=repel "
@@ -119,3 +125,18 @@ def add_common(p):
                         "(docs: the benchmark's departures)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
                    help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")
+
+
+def pool_of(args) -> str:
+    """The episode pool a run uses: --pool, else the backend's default."""
+    from envs.rollout import default_pool
+
+    return getattr(args, "pool", None) or default_pool()
+
+
+def pool_suffix(args) -> str:
+    """What a lockstep run adds to its points' fingerprint: its results can differ from the serial
+    pool's in the last bits (vectorised cos/sin) and between backends, so their points never mix."""
+    import jax
+
+    return "" if pool_of(args) == "serial" else f"L{jax.default_backend()}"

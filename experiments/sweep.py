@@ -141,7 +141,7 @@ def _save(fig, path):
 def run(args) -> int:
     from envs.rollout import run_episodes
     from experiments.files import OutLock, write_json, write_npz
-    from experiments.flags import build_env, check_common
+    from experiments.flags import build_env, check_common, pool_of, pool_suffix
     from experiments.methods import method_registry
     from experiments.points import episode_keys
     from experiments.hosts import agree, is_main
@@ -176,6 +176,8 @@ def run(args) -> int:
         config["method"] = args.method
     if args.env:
         config["env"] = list(args.env)
+    if pool_suffix(args):  # (absent for the serial pool, as in sweeps written before the flag)
+        config["pool"] = pool_suffix(args)
     cfg_path = out / "sweep.json"
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())
@@ -208,7 +210,8 @@ def run(args) -> int:
             per = []
             for j, k in enumerate(keys):
                 first = (i * len(seeds) + j) * args.episodes
-                o = run_episodes(env, pol, k, slots=args.batch, on_progress=lambda n, f=first: bar.set(f + n))
+                o = run_episodes(env, pol, k, slots=args.batch, on_progress=lambda n, f=first: bar.set(f + n),
+                                 pool=pool_of(args))
                 per.append(o["metrics"])
             per = {m: np.concatenate([p[m] for p in per]) for m in METRICS}
             write_npz(out / "points" / (_key(r, a) + ".npz"), r_human=r, alpha=a, **per)

@@ -14,6 +14,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from sncore.batching import per_grid
+
 __all__ = ["empty_layer", "stamp_disks", "active", "disk_offsets"]
 
 
@@ -49,10 +51,10 @@ def stamp_disks(expire, centres, radii, mask, t, t_decay, max_r: int):
     (one episode after another under ``vmap``). Cells and values are those of scattering every
     disk over the max_r table.
     """
-    return _sequential_stamp(int(max_r))(expire, jnp.asarray(centres, jnp.float32),
-                                         jnp.asarray(radii, jnp.float32), jnp.asarray(mask, bool),
-                                         jnp.asarray(t), jnp.broadcast_to(jnp.asarray(t_decay, jnp.float32),
-                                                                          jnp.shape(mask)))
+    mr = int(max_r)
+    fn = per_grid(lambda e, c, r, m, t_, td: _stamp(e, c, r, m, t_, td, mr), _sequential_stamp(mr))
+    return fn(expire, jnp.asarray(centres, jnp.float32), jnp.asarray(radii, jnp.float32), jnp.asarray(mask, bool),
+              jnp.asarray(t), jnp.broadcast_to(jnp.asarray(t_decay, jnp.float32), jnp.shape(mask)))
 
 
 _CHUNK = 16  # disks scattered per loop step

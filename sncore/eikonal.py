@@ -29,11 +29,14 @@ import numpy as np
 from jax import lax
 from jax.sharding import Mesh, PartitionSpec
 
+from sncore.batching import parallel_vmap, per_grid
+
 __all__ = [
     "UNREACHABLE",
     "distance_field",
     "distance_field_batch",
     "distance_field_warm",
+    "parallel_vmap",
 ]
 
 #: Value of blocked and unreachable cells (cells). Reachable distances are far below it.
@@ -223,7 +226,9 @@ def distance_field(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
     source = jnp.asarray(source, bool)
     _check_shapes(free, source)
     enabled = jnp.broadcast_to(jnp.asarray(enabled, bool), free.shape[:-2])
-    u, rounds = _sequential_single(int(max_rounds), float(tol))(free, source, enabled)
+    mr, tl = int(max_rounds), float(tol)
+    fn = per_grid(lambda f, s, e: _single(f, s, mr, tl, e), _sequential_single(mr, tl))
+    u, rounds = fn(free, source, enabled)
     return (u, rounds) if return_rounds else u
 
 
@@ -260,7 +265,8 @@ def distance_field_warm(free, source, prev_field, prev_free, prev_source, *,
     prev_source = jnp.asarray(prev_source, bool)
     _check_shapes(free, source)
     _check_shapes(prev_free, prev_source)
-    fn = _sequential_warm(int(max_rounds), float(tol))
+    mr, tl = int(max_rounds), float(tol)
+    fn = per_grid(lambda f, s, pf, pfr, ps: _warm(f, s, pf, pfr, ps, mr, tl), _sequential_warm(mr, tl))
     u, rounds = fn(free, source, jnp.asarray(prev_field, jnp.float32), prev_free, prev_source)
     return (u, rounds) if return_rounds else u
 
@@ -283,13 +289,14 @@ def _sequential_warm(max_rounds: int, tol: float):
 
 
 def distance_field_batch(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
-                         tol: float = DEFAULT_TOL, devices=None):
+                         tol: float = DEFAULT_TOL, devices=None, parallel: bool | None = None):
     """Batched ``distance_field`` for bool[B, H, W] inputs -> float32[B, H, W].
 
     The batch is split across the available devices (on CPU, start Python with
     ``XLA_FLAGS=--xla_force_host_platform_device_count=2`` to use both cores;
     ``snmap`` does this itself) and each device solves its grids one by one.
-    B need not divide evenly: the batch is padded with empty grids.
+    B need not divide evenly: the batch is padded with empty grids. ``parallel``: the grids of a
+    device are solved together (natively batched loops, the layout for GPUs; default off on CPU).
     """
     free = jnp.asarray(free, bool)
     source = jnp.asarray(source, bool)
@@ -297,12 +304,13 @@ def distance_field_batch(free, source, *, max_rounds: int = DEFAULT_MAX_ROUNDS,
     if free.ndim != 3:
         raise ValueError(f"free must be bool[B, H, W]; got shape {free.shape}")
     devices = tuple(jax.local_devices() if devices is None else devices)
-    return _batch_fn(int(max_rounds), float(tol), devices)(free, source)
+    parallel = (jax.default_backend() != "cpu") if parallel is None else bool(parallel)
+    return _batch_fn(int(max_rounds), float(tol), devices, parallel)(free, source)
 
 
 @functools.lru_cache(maxsize=32)
-def _batch_fn(max_rounds: int, tol: float, devices: tuple):
-    single = _sequential_single(max_rounds, tol)
+def _batch_fn(max_rounds: int, tol: float, devices: tuple, parallel: bool = False):
+    single = (lambda f, s, e: _single(f, s, max_rounds, tol, e)) if parallel else _sequential_single(max_rounds, tol)
     per_device = jax.vmap(lambda f, s: single(f, s, jnp.bool_(True))[0])
     n = len(devices)
     if n == 1:

@@ -33,6 +33,8 @@ def test_bench_eikonal_writes_json(tmp_path, capsys):
     (["evaluate", "--map", "/nonexistent.png"], "--map"),
     (["evaluate", "--preset", "habitat"], "--preset"),
     (["evaluate", "--methods", "astar", "--paired-with", "orca"], "--paired-with"),
+    (["evaluate", "--pool", "gpu"], "--pool"),
+    (["bench", "end_to_end", "--pool", "serial,vmap"], "--pool"),
 ])
 def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
     argv = argv + (["--out", str(tmp_path)] if argv[0] == "evaluate" else [])

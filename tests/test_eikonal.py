@@ -8,7 +8,7 @@ import jax
 import jax.numpy as jnp
 
 from experiments.bench import door_map
-from sncore.eikonal import (UNREACHABLE, distance_field, distance_field_batch,
+from sncore.eikonal import (UNREACHABLE, distance_field, distance_field_batch, parallel_vmap,
                             distance_field_warm, reachable)
 
 H, W = 40, 56  # one small non-square shape for most tests: one compile
@@ -208,6 +208,19 @@ def test_batch_equals_loop_and_vmap(random_maps, solved):
     # odd batch sizes are padded across devices and give the same answer
     odd = distance_field_batch(free[:3], src[:3], max_rounds=200)
     np.testing.assert_array_equal(np.asarray(odd), solved[:3])
+    # the GPU layout: the grids' loops batched natively (each grid runs to the slowest's count)
+    par = distance_field_batch(free, src, max_rounds=200, parallel=True)
+    np.testing.assert_array_equal(np.asarray(par), solved[:5])
+    with parallel_vmap():
+        vp = jax.jit(jax.vmap(lambda f, s: distance_field(f, s, max_rounds=200, return_rounds=True)))(free, src)
+    np.testing.assert_array_equal(np.asarray(vp[0]), solved[:5])
+    assert np.asarray(vp[1]).min() < np.asarray(vp[1]).max()  # grids that need different round counts
+    # and it is really another program: no grid-by-grid call is left in it (fresh functions: a
+    # traced function is cached by identity)
+    seq = str(jax.make_jaxpr(jax.vmap(lambda f, s: distance_field(f, s)))(free, src))
+    with parallel_vmap():
+        nat = str(jax.make_jaxpr(jax.vmap(lambda f, s: distance_field(f, s)))(free, src))
+    assert "custom_vmap_call" in seq and "custom_vmap_call" not in nat
 
 
 @pytest.mark.parametrize("max_rounds", [64, 2])

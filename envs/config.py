@@ -63,7 +63,7 @@ class RobotConfig:
 
 
 ROUTES = ("stand", "loop")
-AVOIDANCE = ("block", "repel")
+AVOIDANCE = ("block", "repel", "social_force")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +93,9 @@ class HumanConfig:
     # How humans keep apart. "block": no move into 2 r + 5 cm of anyone, nor toward someone within
     # 0.8 m ahead (bodies never overlap). "repel" (the released benchmark): each walks its path
     # direction plus a push of 8 v exp(-d^2 / 8) away from every human within 2 m in front of it
-    # (cos > 0.5), at its own speed; nothing stops two bodies overlapping.
+    # (cos > 0.5), at its own speed; nothing stops two bodies overlapping. "social_force": Helbing
+    # and Molnar's social force model (envs/humans.py: published values), the robot one of the
+    # agents they see, walls repulsive; a step into a wall or a body is not taken.
     avoidance: str = "block"
     # chance an episode starts with human 0 inside the robot's footprint (its centre within 0.2 m
     # of the robot's, so the first step counts a collision); the released benchmark's episodes

@@ -240,7 +240,7 @@ class SocialNavEnv(Env):
         if self.replay is not None:
             hs = replay_humans(sim.ep, sim.t + 1, sim.humans)
         else:
-            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.route_factor)
+            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.route_factor, robot_prev_xy=sim.pose[:2])
         dmin = self.human_distance(xy, hs, sim.ep)
         collided = self.body_gap(pose, hs, sim.ep) < rc.radius_m + cfg.humans.radius_m
         d_psc = dmin

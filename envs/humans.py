@@ -28,6 +28,7 @@ class HumanState:
     waited: jax.Array  # int32[N] consecutive steps blocked by others
     finished: jax.Array  # bool[N] route done: stands still for the rest of the episode
     present: jax.Array  # bool[N] in the scene now (replayed crowds: entered and not yet left)
+    vel: jax.Array = None  # [N, 2] m/s, the social force model's velocity (zeros for the others)
 
 
 def init_humans(key, ep, cfg_env) -> HumanState:
@@ -38,7 +39,7 @@ def init_humans(key, ep, cfg_env) -> HumanState:
     stand = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     return HumanState(xy=xy, heading=jnp.arctan2(d[:, 1], d[:, 0]), target=jnp.ones(N, jnp.int32),
                       stand=stand, waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool),
-                      present=ep.human_valid)
+                      present=ep.human_valid, vel=jnp.zeros((N, 2), jnp.float32))
 
 
 def _neighbours(field, r, c):
@@ -70,7 +71,9 @@ def _path_heading(field, xy, heading, cell_m, n: int = 5):
     return jnp.where(norm2(d) > 1e-3, jnp.arctan2(d[1], d[0]), heading)
 
 
-def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) -> HumanState:
+def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, robot_prev_xy=None) -> HumanState:
+    """One step of every human. ``robot_xy`` [2]: the robot after its move (m); ``robot_prev_xy``
+    [2] before it (the social force model reads the robot's velocity from the two)."""
     hc = cfg_env.humans
     N = hs.xy.shape[0]
     cell_m = f * res
@@ -90,7 +93,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
 
     prop, want = jax.vmap(move_one)(jnp.arange(N))
     moving = (hs.stand <= 0) & valid & ~hs.finished
-    if hc.turn_deg > 0:
+    if hc.turn_deg > 0 and hc.avoidance != "social_force":
         # body yaw: turn in place toward the path while it is more than turn_tol off, then walk
         err = wrap_angle(want - hs.heading)
         aligned = jnp.abs(err) <= hc.turn_tol_rad
@@ -119,13 +122,20 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
         xy = xy.at[i].set(jnp.where(walk[i] & ~b, prop[i], xy[i]))
         return xy, blocked.at[i].set(b)
 
+    vel = hs.vel
     if hc.avoidance == "repel":
         # a human waiting for the robot (``react_to_robot``) stands this step, as under blocking
         xy, _ = repel_step(hs, ep, prop, walk & ~near_robot, valid, hc, res)
         blocked = walk & near_robot
+    elif hc.avoidance == "social_force":
+        rp = robot_xy if robot_prev_xy is None else robot_prev_xy
+        xy, vel, blocked = social_force_step(hs, ep, prop, walk, valid, robot_xy, rp, hc, res,
+                                             cfg_env.robot.radius_m)
     else:
         xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
-    if hc.turn_deg > 0:
+    if hc.avoidance == "social_force":  # the body faces its velocity (no turning in place)
+        heading = jnp.where(norm2(vel) > 1e-3, jnp.arctan2(vel[:, 1], vel[:, 0]), hs.heading)
+    elif hc.turn_deg > 0:
         heading = jnp.where(moving, wrap_angle(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
     else:
         mv = xy - hs.xy
@@ -146,7 +156,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int) 
     stand_new = jax.random.randint(key, (N,), hc.stand_min_steps, hc.stand_max_steps + 1)
     stand = jnp.where(arrived & moving, stand_new, jnp.maximum(hs.stand - 1, 0))
     return HumanState(xy=xy, heading=heading, target=target, stand=stand,
-                      waited=jnp.where(reroute, 0, waited), finished=finished, present=hs.present)
+                      waited=jnp.where(reroute, 0, waited), finished=finished, present=hs.present, vel=vel)
 
 
 REPEL_RANGE_M = 2.0  # the released benchmark's human-human avoidance: neighbours within 2 m
@@ -205,6 +215,157 @@ def repel_step(hs, ep, prop, walk, valid, hc, res):
     return jnp.where(walk[:, None], new, hs.xy), jnp.zeros(N, bool)
 
 
+# The social force model of Helbing & Molnar (1995), Phys. Rev. E 51, 4282, with its published
+# values: relaxation time tau 0.5 s; pedestrian repulsion V0 = 2.1 m^2/s^2 with range sigma = 0.3 m
+# on the elliptical distance b of a neighbour stepping v dt_b ahead (dt_b = 2 s); wall repulsion
+# U0 = 10 m^2/s^2 with range R = 0.2 m; neighbours outside the 200-degree view weigh c = 0.5; the
+# speed capped at 1.3 times the desired speed. Time: a human's step (human_speed m) is taken at
+# the model's mean desired speed, 1.34 m/s, so one simulator step lasts step_m / 1.34 s.
+SF_TAU_S = 0.5
+SF_V0 = 2.1
+SF_SIGMA_M = 0.3
+SF_DT_B_S = 2.0
+SF_U0 = 10.0
+SF_R_M = 0.2
+SF_COS_PHI = math.cos(math.radians(100.0))
+SF_C = 0.5
+SF_VMAX = 1.3
+SF_SPEED_MS = 1.34
+
+
+def exp_neg(x):
+    """exp(-x) for x >= 0 (float32; x clipped to 80), from multiplies, adds and an exact power of
+    two: the same bits in every compiled program (``exp_small``'s reason). exp(-x) = 2^-k exp(-r),
+    k = round(x / ln 2), r = x - k ln 2 with ln 2 split in two (Cody and Waite: k ln2_hi is exact),
+    |r| <= ln 2 / 2; within 2 ulp."""
+    x = jnp.clip(jnp.asarray(x, jnp.float32), 0.0, 80.0)
+    k = jnp.round(x * (1.0 / math.log(2.0)))
+    r = (x - k * _LN2_HI) - k * _LN2_LO
+    acc = jnp.full_like(r, 1.0 / math.factorial(10))
+    for n in range(9, -1, -1):
+        acc = acc * -r + 1.0 / math.factorial(n)
+    return acc * jax.lax.bitcast_convert_type((127 - k.astype(jnp.int32)) << 23, jnp.float32)
+
+
+_LN2_HI = 0.693145751953125  # 16 significant bits: k ln2_hi is exact for k < 2^8
+_LN2_LO = 1.4286068203094172e-06  # ln 2 - _LN2_HI
+
+
+def sf_pair_force(r, vb_dt, eb):
+    """Helbing-Molnar repulsion on a from b: -grad_r V0 exp(-b(r) / sigma), r = x_a - x_b [..., 2]
+    (m), b stepping s = vb_dt (m) along its unit direction eb [..., 2]; 2 b = sqrt((|r| + |r - s
+    eb|)^2 - s^2). Returns the force per unit mass [..., 2] (m/s^2), pointing away from b."""
+    s = vb_dt[..., None]
+    q = r - mul_exact_terms(s, eb)
+    a_len = jnp.maximum(norm2(r), 1e-6)
+    q_len = jnp.maximum(norm2(q), 1e-6)
+    S = a_len + q_len
+    b = 0.5 * jnp.sqrt(jnp.maximum(mul_exact_terms(S, S) - mul_exact_terms(vb_dt, vb_dt), 1e-12))
+    db = (r / a_len[..., None] + q / q_len[..., None]) * (S / (4.0 * jnp.maximum(b, 1e-6)))[..., None]
+    return db * (SF_V0 / SF_SIGMA_M * exp_neg(b / SF_SIGMA_M))[..., None]
+
+
+def wall_normal(clear_m, res: float, xy):
+    """(distance to the nearest wall (m), unit normal pointing away from it [..., 2]) at xy [..., 2]
+    from the clearance field: the distance to the nearest occupied cell's centre less half a cell,
+    the normal from the field's central differences (zero where the field is flat)."""
+    H, W = clear_m.shape
+    r, c = cell_of(xy, res, clear_m.shape)
+    d = clear_m[r, c] - 0.5 * res
+    gx = clear_m[r, jnp.minimum(c + 1, W - 1)] - clear_m[r, jnp.maximum(c - 1, 0)]
+    gy = clear_m[jnp.minimum(r + 1, H - 1), c] - clear_m[jnp.maximum(r - 1, 0), c]
+    g = jnp.stack([gx, gy], -1)
+    n = norm2(g)
+    return d, jnp.where((n > 1e-9)[..., None], g / jnp.maximum(n, 1e-9)[..., None], 0.0)
+
+
+def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear_m, res, dt):
+    """Every human's acceleration (m/s^2) [N, 2]: the drive toward its desired velocity ``desired``
+    [N, 2] (m/s; zero while standing), the repulsion of the other present humans and of the
+    robot (an agent they see, stepping robot_vel dt_b ahead) weighed by the field of view, and
+    the nearest wall's repulsion U0 / R exp(-d / R) along its normal."""
+    N = xy.shape[0]
+    drive = (desired - vel) / SF_TAU_S
+    speed = norm2(vel)
+    heading = jnp.where((speed > 1e-6)[:, None], vel / jnp.maximum(speed, 1e-6)[:, None], desired / jnp.maximum(
+        norm2(desired), 1e-6)[:, None])
+
+    def from_agent(xb, vb):  # on every human from an agent at xb [2] with velocity vb [2]
+        vb_len = norm2(vb)
+        eb = jnp.where(vb_len > 1e-6, vb / jnp.maximum(vb_len, 1e-6), 0.0)
+        r = xy - xb[None]
+        f = sf_pair_force(r, jnp.broadcast_to(vb_len * SF_DT_B_S, (N,)), jnp.broadcast_to(eb, (N, 2)))
+        dist = jnp.maximum(norm2(r), 1e-6)
+        seen = dot2(heading, -r) >= dist * SF_COS_PHI  # b within a's 200-degree view
+        return f * jnp.where(seen, 1.0, SF_C)[:, None]
+
+    total = drive
+    for j in range(N):  # a fixed order of the sum over neighbours
+        f = from_agent(xy[j], vel[j])
+        on = valid[j] & (jnp.arange(N) != j)
+        total = total + jnp.where(on[:, None], f, 0.0)
+    total = total + from_agent(robot_xy, robot_vel)
+    d, n = wall_normal(clear_m, res, xy)
+    total = total + n * (SF_U0 / SF_R_M * exp_neg(jnp.maximum(d, 0.0) / SF_R_M))[:, None]
+    return jnp.where(valid[:, None], total, 0.0)
+
+
+def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, res, robot_r: float):
+    """The social force model's step: desired velocity along the route (toward ``prop``, the
+    route's step, at the human's own speed; zero while standing), the acceleration integrated over
+    one step (semi-implicit Euler, the speed capped at 1.3 times the desired one). Hard limits
+    keep the invariants the forces alone do not guarantee: a step that would put the body in a
+    wall, within 2 r + 5 cm of another body (as already decided this step, one human after the
+    other) or within the robot's radius + r is not taken (velocity zeroed). Returns (xy [N, 2],
+    vel [N, 2] m/s, blocked bool[N])."""
+    N = hs.xy.shape[0]
+    dt = hc.step_m / SF_SPEED_MS  # s per simulator step
+    motion = prop - hs.xy
+    v_des = ep.human_speed / dt  # m/s
+    m_len = norm2(motion)
+    desired = jnp.where((walk & (m_len > 1e-9))[:, None], motion / jnp.maximum(m_len, 1e-9)[:, None] * v_des[:, None], 0.0)
+    robot_vel = (robot_xy - robot_prev_xy) / dt
+    acc = social_force_accel(hs.xy, hs.vel, desired, walk, valid, robot_xy, robot_vel, ep.clear_m, res, dt)
+    vel = hs.vel + acc * dt
+    sp = norm2(vel)
+    cap = SF_VMAX * v_des
+    vel = jnp.where((sp > cap)[:, None], vel * (cap / jnp.maximum(sp, 1e-9))[:, None], vel)
+    idx = jnp.arange(N)
+    _, wall_n = wall_normal(ep.clear_m, res, hs.xy)
+    gap = 2 * hc.radius_m + 0.05
+
+    def clash(i, p, xy):  # (blocked, unit normal away from what blocks) for human i at p
+        others = valid & (idx != i)
+        d = jnp.where(others, norm2(p[None] - xy), jnp.inf)
+        j = jnp.argmin(d)
+        body = d[j] < gap
+        d_robot = norm2(p - robot_xy)
+        near_robot = d_robot < hc.radius_m + robot_r
+        wall = ~disk_clear(ep.clear_m, res, p[None], hc.radius_m)[0]
+        away_j = hs.xy[i] - xy[j]
+        away_r = hs.xy[i] - robot_xy
+        away = jnp.where(near_robot & ~(body & (d[j] < d_robot)), away_r, jnp.where(body, away_j, wall_n[i]))
+        n = away / jnp.maximum(norm2(away), 1e-9)
+        return body | near_robot | wall, n
+
+    def settle(i, carry):
+        # The step the forces give, else its part that slides along what blocks it (the
+        # approach toward that body, or into the wall, removed), else none: as the robot slides
+        # along walls. A hard limit the forces alone do not keep: no body in a wall or another.
+        xy, v_out, stop = carry
+        v = vel[i]
+        b1, n = clash(i, hs.xy[i] + v * dt, xy)
+        v_slide = v - jnp.minimum(dot2(v, n), 0.0) * n
+        b2, _ = clash(i, hs.xy[i] + v_slide * dt, xy)
+        v_new = jnp.where(~b1, v, jnp.where(~b2, v_slide, 0.0))
+        moved = valid[i] & ~(b1 & b2)
+        xy = xy.at[i].set(jnp.where(moved, hs.xy[i] + v_new * dt, xy[i]))
+        return xy, v_out.at[i].set(jnp.where(moved, v_new, 0.0)), stop.at[i].set((b1 & b2) | ~valid[i])
+
+    xy, vel, stop = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros_like(vel), jnp.zeros(N, bool)))
+    return xy, vel, stop & walk
+
+
 def replay_humans(ep, t, prev: HumanState | None = None) -> HumanState:
     """Replayed pedestrians at simulator step t: positions and presence from the episode's table
     (``ep.replay_xy`` [T + 1, N, 2], ``ep.replay_on`` [T + 1, N]), headings from their motion
@@ -220,4 +381,4 @@ def replay_humans(ep, t, prev: HumanState | None = None) -> HumanState:
     N = xy.shape[0]
     return HumanState(xy=xy, heading=heading, target=jnp.zeros(N, jnp.int32), stand=jnp.zeros(N, jnp.int32),
                       waited=jnp.zeros(N, jnp.int32), finished=jnp.zeros(N, bool),
-                      present=ep.replay_on[t] & ep.human_valid)
+                      present=ep.replay_on[t] & ep.human_valid, vel=jnp.zeros((N, 2), jnp.float32))

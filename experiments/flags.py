@@ -25,6 +25,10 @@ def as_flag(message: str) -> str:
     return message
 
 
+# --humans-model -> humans.avoidance ("" keeps the preset's: the released waypoint walkers)
+HUMAN_MODELS = {"walkers": "", "social_force": "social_force"}
+
+
 def build_env(args):
     """The environment of ``args`` (``add_common``'s flags); a bad flag fails in one line naming it."""
     from envs.config import apply_overrides, preset, scenario_config
@@ -51,6 +55,12 @@ def build_env(args):
         hum = dataclasses.replace(hum, fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
     if getattr(args, "humans_react", False):
         hum = dataclasses.replace(hum, react_to_robot=True)
+    model = getattr(args, "humans_model", None)
+    if model is not None:
+        if model not in HUMAN_MODELS:
+            raise ValueError(f"--humans-model must be one of {list(HUMAN_MODELS)}; got {model!r}")
+        if HUMAN_MODELS[model]:
+            hum = dataclasses.replace(hum, avoidance=HUMAN_MODELS[model])
     cfg = dataclasses.replace(cfg, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
     try:
         cfg = apply_overrides(cfg, getattr(args, "env", None))
@@ -112,6 +122,9 @@ def add_common(p):
     p.add_argument("--humans", type=int, default=None, help="humans per episode (default: by free area, 2-6)")
     p.add_argument("--humans-react", action="store_true",
                    help="humans wait while the robot is close ahead (default: they ignore it, as in the paper)")
+    p.add_argument("--humans-model", default=None,
+                   help="walkers (the preset's waypoint walkers, default) or social_force (Helbing and Molnar's "
+                        "model, the robot one of the agents they see)")
     p.add_argument("--humans-in-view", action="store_true",
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
     p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")

@@ -34,6 +34,7 @@ def test_bench_eikonal_writes_json(tmp_path, capsys):
     (["evaluate", "--preset", "habitat"], "--preset"),
     (["evaluate", "--methods", "astar", "--paired-with", "orca"], "--paired-with"),
     (["evaluate", "--pool", "gpu"], "--pool"),
+    (["evaluate", "--humans-model", "orca"], "--humans-model"),
     (["bench", "end_to_end", "--pool", "serial,vmap"], "--pool"),
 ])
 def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):

@@ -1,0 +1,218 @@
+"""The social force human model (Helbing & Molnar 1995) against a NumPy reference written from
+the paper's formulas (finite-difference gradients), and on hand-built cases: two people head-on, a
+wall, a door; the invariants (nobody in a wall, bodies never overlap)."""
+
+import math
+import types
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs import humans as H
+from envs.config import HumanConfig
+from envs.geometry import clearance
+
+RES = 0.05
+
+
+def ref_b(r, s, e):
+    """2 b = sqrt((|r| + |r - s e|)^2 - s^2) (HM95, eq. 4)."""
+    a, q = np.linalg.norm(r), np.linalg.norm(r - s * e)
+    return 0.5 * math.sqrt(max((a + q) ** 2 - s * s, 0.0))
+
+
+def ref_pair_force(r, s, e, h=1e-4):
+    """-grad_r V0 exp(-b / sigma) by central differences, in float64."""
+    V = lambda rr: 2.1 * math.exp(-ref_b(rr, s, e) / 0.3)  # noqa: E731
+    g = np.array([(V(r + d) - V(r - d)) / (2 * h) for d in (np.array([h, 0.0]), np.array([0.0, h]))])
+    return -g
+
+
+def test_exp_neg_matches_exp_to_two_ulp_and_ends_at_zero():
+    x = np.concatenate([np.linspace(0, 20, 4001), [0.0, 1e-7, 88.0, 1e4]]).astype(np.float32)
+    got = np.asarray(jax.jit(H.exp_neg)(x))
+    want = np.exp(-np.minimum(x.astype(np.float64), 80.0))
+    ulp = np.spacing(want.astype(np.float32)).astype(np.float64)
+    assert np.all(np.abs(got - want) <= 2 * ulp)
+    assert got[0] == 1.0 and got[-1] < 1e-34
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_pair_force_is_the_gradient_of_the_published_potential(seed):
+    rng = np.random.default_rng(seed)
+    r = rng.uniform(-1.5, 1.5, (64, 2))
+    r = r[np.linalg.norm(r, axis=1) > 0.2]
+    s = rng.uniform(0.0, 2.5, len(r))  # v dt_b: up to 1.25 m/s for 2 s
+    ang = rng.uniform(-np.pi, np.pi, len(r))
+    e = np.stack([np.cos(ang), np.sin(ang)], 1)
+    got = np.asarray(jax.jit(H.sf_pair_force)(jnp.asarray(r, jnp.float32), jnp.asarray(s, jnp.float32),
+                                               jnp.asarray(e, jnp.float32)))
+    want = np.stack([ref_pair_force(r[k], s[k], e[k]) for k in range(len(r))])
+    np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-4)
+    # it pushes a away from b: the force has a positive component along r
+    assert np.all(np.sum(got * r, 1) > 0)
+
+
+def _world(walls=None, n=2, speed=0.0833):
+    """An open 6.4 m square (walls only where ``walls`` bool[128, 128] says), n humans."""
+    occ = np.zeros((128, 128), bool) if walls is None else walls
+    occ[0, :] = occ[-1, :] = occ[:, 0] = occ[:, -1] = True
+    ep = types.SimpleNamespace(clear_m=clearance(jnp.asarray(occ), RES), human_speed=jnp.full(n, speed, jnp.float32))
+    return ep, occ
+
+
+def _walk(ep, xy0, goals, steps, robot=(-10.0, -10.0), hc=None):
+    """Each human walks straight at its goal (the route's step), under the social force step."""
+    hc = hc or HumanConfig(avoidance="social_force")
+    N = len(xy0)
+    valid = jnp.ones(N, bool)
+    robot = jnp.asarray(robot, jnp.float32)
+    goals = jnp.asarray(goals, jnp.float32)
+
+    def step(carry, _):
+        xy, vel = carry
+        d = goals - xy
+        dist = jnp.linalg.norm(d, axis=1, keepdims=True)
+        prop = xy + d / jnp.maximum(dist, 1e-9) * jnp.minimum(dist, ep.human_speed[:, None])
+        walk = dist[:, 0] > 0.1
+        hs = types.SimpleNamespace(xy=xy, vel=vel)
+        nxy, nvel, _ = H.social_force_step(hs, ep, prop, walk, valid, robot, robot, hc, RES, 0.25)
+        return (nxy, nvel), nxy
+
+    (_, _), path = jax.lax.scan(step, (jnp.asarray(xy0, jnp.float32), jnp.zeros((N, 2), jnp.float32)), None, steps)
+    return np.asarray(path)
+
+
+def test_two_people_head_on_step_aside_and_pass_without_touching():
+    ep, _ = _world()
+    # head-on along y = 3.2, a hair apart in y so that the symmetric case is broken
+    path = _walk(ep, [[1.0, 3.2], [5.4, 3.21]], [[5.4, 3.2], [1.0, 3.21]], 160)
+    gap = np.linalg.norm(path[:, 0] - path[:, 1], axis=1)
+    assert gap.min() >= 2 * 0.3 + 0.05 - 1e-6  # bodies never overlap
+    lateral = np.abs(path[:, :, 1] - 3.2).max()
+    assert lateral > 0.15  # they stepped aside (the forces act before the hard limit does)
+    assert path[-1, 0, 0] > 5.0 and path[-1, 1, 0] < 1.4  # and passed each other
+
+
+def test_a_wall_pushes_a_walker_off_and_nobody_enters_it():
+    walls = np.zeros((128, 128), bool)
+    walls[:, 64:] = True  # a wall at x >= 3.2 m
+    ep, occ = _world(walls, n=1)
+    path = _walk(ep, [[2.7, 1.0]], [[2.9, 5.0]], 80)  # aimed close along the wall
+    clear = np.asarray(ep.clear_m)
+    r = np.clip(np.round(path[:, 0, 1] / RES).astype(int), 0, 127)
+    c = np.clip(np.round(path[:, 0, 0] / RES).astype(int), 0, 127)
+    assert clear[r, c].min() >= 0.3 - RES  # the body (0.3 m) never reaches into the wall
+    # without the wall term (U0 = 0) it would have walked closer
+    old = H.SF_U0
+    try:
+        H.SF_U0 = 0.0
+        path0 = _walk(ep, [[2.7, 1.0]], [[2.9, 5.0]], 80)
+    finally:
+        H.SF_U0 = old
+    assert path[:, 0, 0].max() < path0[:, 0, 0].max() - 0.02
+
+
+def test_a_body_rushing_at_a_wall_stops_or_slides_at_it():
+    """6 cm from the wall at full speed toward it and along it: the forces alone would carry the
+    body in; the hard limit keeps it out and keeps the part of the step along the wall."""
+    walls = np.zeros((128, 128), bool)
+    walls[:, 64:] = True  # wall faces at x = 3.175 m
+    ep, _ = _world(walls, n=1)
+    hc = HumanConfig(avoidance="social_force")
+    x0 = 3.175 - 0.3 - 0.06
+    step = jax.jit(lambda xy, vel: H.social_force_step(types.SimpleNamespace(xy=xy, vel=vel), ep, xy + jnp.array([[0.0833, 0.0]]), jnp.array([True]),
+                                                  jnp.array([True]), jnp.array([-9.0, -9.0]), jnp.array([-9.0, -9.0]),
+                                                  hc, RES, 0.25))
+    xy, vel, _ = step(jnp.array([[x0, 3.2]]), jnp.array([[1.5, 0.5]]))
+    assert float(xy[0, 0]) <= x0 + 0.06  # no further than the wall allows (the body stays out)
+    assert float(xy[0, 1]) > 3.2 + 0.01 and float(vel[0, 1]) > 0  # slid along it
+    from envs.geometry import disk_clear
+
+    assert bool(disk_clear(ep.clear_m, RES, xy, 0.3)[0])
+
+
+def test_through_a_door_one_after_the_other_without_overlap():
+    walls = np.zeros((128, 128), bool)
+    walls[:, 62:66] = True
+    walls[54:74, 62:66] = False  # a 1 m door in a wall at x = 3.2 m
+    ep, _ = _world(walls, n=2)
+    path = _walk(ep, [[1.5, 3.0], [1.5, 3.8]], [[5.0, 3.2], [5.0, 3.4]], 220)
+    gap = np.linalg.norm(path[:, 0] - path[:, 1], axis=1)
+    assert gap.min() >= 0.65 - 1e-6
+    assert np.all(path[-1, :, 0] > 3.6)  # both got through
+
+
+def test_the_robot_is_an_agent_they_avoid_and_never_walk_into():
+    ep, _ = _world(n=1)
+    robot = (3.2, 3.22)  # a hair off the line (on it, the forces are symmetric and it waits)
+    path = _walk(ep, [[1.0, 3.2]], [[5.4, 3.2]], 160, robot=robot)
+    d = np.linalg.norm(path[:, 0] - np.array(robot), axis=1)
+    assert d.min() >= 0.3 + 0.25 - 1e-6
+    assert np.abs(path[:, 0, 1] - 3.2).max() > 0.3  # walked around it
+    assert path[-1, 0, 0] > 5.0
+
+
+def test_accel_adds_the_drive_the_view_weighted_neighbours_and_the_wall_as_published():
+    def accel_in(ep):
+        return jax.jit(lambda xy, vel, des, valid: H.social_force_accel(
+            xy, vel, des, valid, valid, jnp.array([-50.0, -50.0]), jnp.zeros(2), ep.clear_m, RES, 0.06))
+
+    open_ep, _ = _world(n=3)
+    accel = accel_in(open_ep)
+    far = [9.0, 9.0]
+    # the drive alone: (desired - v) / tau, a human more than the clearance cap (1.2 m) from walls
+    a = np.asarray(accel(jnp.array([[3.2, 3.2], far, far]), jnp.array([[0.5, 0.0], [0, 0], [0, 0]]),
+                         jnp.array([[1.3, 0.2], [0, 0], [0, 0]]), jnp.array([True, False, False])))
+    np.testing.assert_allclose(a[0], [(1.3 - 0.5) / 0.5, 0.2 / 0.5], rtol=1e-5)
+    # a standing neighbour 1 m ahead pushes twice as hard as the same neighbour 1 m behind (c = 0.5)
+    walking = jnp.array([[1.0, 0.0], [0.0, 0.0], [0.0, 0.0]])
+    one = jnp.array([True, True, False])
+    ahead = np.asarray(accel(jnp.array([[2.7, 3.2], [3.7, 3.2], far]), walking, walking, one))[0]
+    behind = np.asarray(accel(jnp.array([[3.7, 3.2], [2.7, 3.2], far]), walking, walking, one))[0]
+    want = ref_pair_force(np.array([-1.0, 0.0]), 0.0, np.array([1.0, 0.0]))
+    np.testing.assert_allclose(ahead, want, rtol=2e-3, atol=1e-6)
+    np.testing.assert_allclose(behind, -0.5 * want, rtol=2e-3, atol=1e-6)
+    # the wall: 0.5 m from the wall cells' centres, 0.475 m from their faces: U0 / R exp(-d / R), away
+    walls = np.zeros((128, 128), bool)
+    walls[:, 64:] = True  # wall cells from x = 3.2 m
+    wall_ep, _ = _world(walls, n=3)
+    a = np.asarray(accel_in(wall_ep)(jnp.array([[2.7, 3.2], far, far]), jnp.zeros((3, 2)), jnp.zeros((3, 2)),
+                                     jnp.array([True, False, False])))
+    np.testing.assert_allclose(a[0], [-10.0 / 0.2 * math.exp(-0.475 / 0.2), 0.0], rtol=1e-5, atol=1e-6)
+
+
+def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls():
+    """Whole episodes (A*, the default preset's kinematics on a small scene, crowded): at every
+    recorded step no two present humans closer than 2 r + 5 cm and no human body in a wall; and
+    the humans do move."""
+    import dataclasses
+
+    from envs.baselines.astar import astar
+    from envs.env import SocialNavEnv
+    from envs.geometry import disk_clear
+    from envs.rollout import run_episodes
+    from tests.test_presets import small
+
+    cfg = small("socialnav_map", max_humans=4, min_humans=3, area_per_human_m2=6.0, avoidance="social_force")
+    env = SocialNavEnv(dataclasses.replace(cfg, max_steps=80))
+    pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(11), i))(np.arange(6))
+    out = run_episodes(env, pol, keys, slots=3, record=True)
+    hum, present, valid = out["humans"][..., :2], out["present"], out["human_valid"]
+    moved = 0.0
+    for e in range(len(keys)):
+        T = int(out["steps"][e]) + 1
+        on = present[e, :T] & valid[e][None]
+        xy = hum[e, :T]
+        d = np.linalg.norm(xy[:, :, None] - xy[:, None, :], axis=-1)
+        pair = on[:, :, None] & on[:, None, :] & ~np.eye(xy.shape[1], dtype=bool)[None]
+        # (a start inside another's reach is the sampler's: check from the first step on)
+        assert np.all(d[1:][pair[1:]] >= 2 * cfg.humans.radius_m + 0.05 - 1e-5), e
+        clear = clearance(jnp.asarray(out["occupancy"][e]), env.res)
+        ok = np.asarray(disk_clear(clear, env.res, jnp.asarray(xy[on]), cfg.humans.radius_m))
+        assert ok.all(), e
+        moved += np.abs(np.diff(xy, axis=0))[on[1:]].sum()
+    assert moved > 1.0

@@ -186,8 +186,8 @@ def test_accel_adds_the_drive_the_view_weighted_neighbours_and_the_wall_as_publi
 
 def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls():
     """Whole episodes (A*, the default preset's kinematics on a small scene, crowded): at every
-    recorded step no two present humans closer than 2 r + 5 cm and no human body in a wall; and
-    the humans do move."""
+    recorded step no two present humans closer than 2 r + 5 cm and no human body in a wall; the
+    humans do move; and one slot on one device gives the same bits as two slots on each of two."""
     import dataclasses
 
     from envs.baselines.astar import astar
@@ -201,6 +201,9 @@ def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls():
     pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(11), i))(np.arange(6))
     out = run_episodes(env, pol, keys, slots=3, record=True)
+    one = run_episodes(env, pol, keys, slots=1, devices=1, record=True)  # another layout: the same bits
+    for k in ("robot", "humans", "steps", "min_human_m", "psc_steps", "collided"):
+        np.testing.assert_array_equal(one[k], out[k], err_msg=k)
     hum, present, valid = out["humans"][..., :2], out["present"], out["human_valid"]
     moved = 0.0
     for e in range(len(keys)):

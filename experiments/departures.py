@@ -63,8 +63,9 @@ REF = "socialnav_map/pre_departures"  # snmap's values on every row before the d
 # where it is silent, unless the row's effect is resolved and there is a reason; where both give the
 # same results, the cheaper may stay)
 CHOICES = {
-    "window": "192 cells kept for now: the cheaper (480 cells cost about 4.5 times as much per episode); "
-              "the paper's 20 m map is the global map (36.8 m here); not measured yet",
+    "window": "192 cells kept (the paper is silent on the local map; released 480): Final and H-Coll the same "
+              "within their intervals and SR's gain at the edge of resolution, while the policy step costs 6.4 times "
+              "as much (3.9 against 24.9 ms, bench/window_cost.py) and an episode about 1.8 times",
     "fusion": "w_base 0.1 and the first 3 points (released: the paper gives neither), alpha 0.5 (the paper's); "
               "no effect either way",
     "footprint": "the 0.25 m disk: the paper's text; the band's effect is unresolved",

@@ -162,6 +162,33 @@ SCENARIOS = {"apartments": {}, "buildings": {"size_m": 16.0, "geodesic_max_m": 1
              "ethucy": {"furniture": 0, "geodesic_min_m": 3.0, "geodesic_max_m": 12.0}}
 
 
+OBSERVE = ("oracle", "fov", "noisy")
+
+
+@dataclasses.dataclass(frozen=True)
+class NoisyObsConfig:
+    """The ``noisy`` observation tier: a person detector and tracker in place of the oracle.
+    Detections come only from humans in view, in range and unoccluded (the ``fov`` tier), each
+    step with probability ``detect_prob``; a detection's position carries Gaussian noise; a track
+    holds the last detection and ends after ``track_steps`` steps without one."""
+
+    # metres, per axis: about a depth-camera person detector's localisation error at 2-5 m (its
+    # depth error grows with range; a tenth of a metre is the order reported for RGB-D trackers)
+    position_std_m: float = 0.10
+    # radians: a body's heading from one detection is uncertain by tens of degrees
+    heading_std_rad: float = 0.2
+    # per step and visible person: detectors miss a tenth of people in view in crowded scenes
+    detect_prob: float = 0.9
+    # steps a track outlives its last detection: the history length the predictor reads (10)
+    track_steps: int = 10
+
+    def __post_init__(self):
+        check_range("obs_noise.position_std_m", self.position_std_m, 0.0, 5.0)
+        check_range("obs_noise.heading_std_rad", self.heading_std_rad, 0.0, 3.2)
+        check_range("obs_noise.detect_prob", self.detect_prob, 0.0, 1.0)
+        check_range("obs_noise.track_steps", self.track_steps, 0, 1000)
+
+
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
     scene: SceneConfig = SceneConfig()
@@ -179,8 +206,15 @@ class EnvConfig:
     # robot), and forced forward after three alternating turns (released: 15 and True)
     astar_tolerance_deg: float = 0.0
     astar_forced_forward: bool = False
+    # what the robot observes of the humans: "oracle" (every human on the floor, through walls:
+    # the paper), "fov" (the humans in view, in range and unoccluded; also humans_in_view_only)
+    # or "noisy" (a detector and tracker over the fov tier: obs_noise)
+    observe: str = "oracle"
+    obs_noise: NoisyObsConfig = NoisyObsConfig()
 
     def __post_init__(self):
+        if self.observe not in OBSERVE:
+            raise ValueError(f"observe must be one of {list(OBSERVE)}; got {self.observe!r}")
         check_range("astar_tolerance_deg", self.astar_tolerance_deg, 0.0, 90.0)
         check_range("max_steps", self.max_steps, 1, 100000)
         check_range("success_m", self.success_m, 0.01, 5.0)
@@ -275,7 +309,7 @@ def apply_overrides(cfg: EnvConfig, items) -> EnvConfig:
         leaf = parts[-1]
         if leaf not in fields or dataclasses.is_dataclass(getattr(sub, leaf)) or (len(parts) == 1 and leaf == "scene"):
             allowed = sorted([f.name for f in dataclasses.fields(EnvConfig) if not dataclasses.is_dataclass(getattr(cfg, f.name))]
-                             + [f"{g}.{f.name}" for g in ("robot", "humans", "camera")
+                             + [f"{g}.{f.name}" for g in ("robot", "humans", "camera", "obs_noise")
                                 for f in dataclasses.fields(getattr(cfg, g))])
             raise ValueError(f"unknown env field {name!r}; allowed: {allowed}")
         kind = type(getattr(sub, leaf))

@@ -48,6 +48,11 @@ class SimState:
     min_human_m: jax.Array  # closest approach to any human
     bumps: jax.Array  # int32 blocked forward steps
     key: jax.Array
+    # the ``noisy`` observation tier's tracks (None for the others): last detected position [N, 2]
+    # (m) and heading [N] (rad), steps since that detection int32[N]
+    track_xy: jax.Array = None
+    track_heading: jax.Array = None
+    track_age: jax.Array = None
 
 
 class SocialNavEnv(Env):
@@ -154,6 +159,10 @@ class SocialNavEnv(Env):
                        stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
                        path_m=jnp.float32(0.0), psc_steps=jnp.int32(0), min_human_m=d0,
                        bumps=jnp.int32(0), key=k_s)
+        if self.cfg.observe == "noisy":
+            N = hs.xy.shape[0]
+            sim = self.track(sim.replace(track_xy=jnp.zeros((N, 2), jnp.float32), track_heading=jnp.zeros(N, jnp.float32),
+                                         track_age=jnp.full(N, 1 << 20, jnp.int32)))
         return State(pipeline_state=sim, obs=self.observe(sim), reward=jnp.float32(0.0),
                      done=jnp.float32(0.0), metrics={}, info={})
 
@@ -250,12 +259,14 @@ class SocialNavEnv(Env):
         stopped = action == STOP
         t = sim.t + 1
         done = stopped | collided | (t >= cfg.max_steps)
-        return SimState(ep=sim.ep, humans=hs, pose=pose, t=t, done=done, stopped=stopped,
+        new = SimState(ep=sim.ep, humans=hs, pose=pose, t=t, done=done, stopped=stopped,
                         collided=collided, blocked=blocked,
                         path_m=sim.path_m + moved,
                         psc_steps=sim.psc_steps + (d_psc >= cfg.psc_m).astype(jnp.int32),
                         min_human_m=jnp.minimum(sim.min_human_m, dmin),
-                        bumps=sim.bumps + blocked.astype(jnp.int32), key=k_next)
+                        bumps=sim.bumps + blocked.astype(jnp.int32), key=k_next,
+                        track_xy=sim.track_xy, track_heading=sim.track_heading, track_age=sim.track_age)
+        return self.track(new) if cfg.observe == "noisy" else new
 
     def success(self, sim: SimState):
         dist = self.near_distances(sim.ep, sim.pose[:2], sim.ep.goal[None], self.cfg.success_m + 0.5)[0]
@@ -279,14 +290,35 @@ class SocialNavEnv(Env):
         clear = jnp.all(ep.heights[r, c] <= cfg.camera.height_m, axis=-1)
         return in_fov & clear & hs.present
 
+    def track(self, sim: SimState) -> SimState:
+        """The ``noisy`` tier's detector and tracker after a step: each human in view is detected
+        with probability ``detect_prob``, at its position plus N(0, position_std_m^2) per axis and
+        its heading plus N(0, heading_std_rad^2); a track keeps its last detection and counts the
+        steps since. The draws come from ``fold_in(key, 13)``: the other tiers' episodes are
+        unchanged."""
+        nc = self.cfg.obs_noise
+        hs = sim.humans
+        N = hs.xy.shape[0]
+        k_d, k_p, k_h = jax.random.split(jax.random.fold_in(sim.key, 13), 3)
+        seen = self.visible(sim) & sim.ep.human_valid & (jax.random.uniform(k_d, (N,)) < nc.detect_prob)
+        xy = hs.xy + nc.position_std_m * jax.random.normal(k_p, (N, 2))
+        heading = wrap_angle(hs.heading + nc.heading_std_rad * jax.random.normal(k_h, (N,)))
+        return sim.replace(track_xy=jnp.where(seen[:, None], xy, sim.track_xy),
+                           track_heading=jnp.where(seen, heading, sim.track_heading),
+                           track_age=jnp.where(seen, 0, jnp.minimum(sim.track_age, 1 << 20) + 1))
+
     def observe(self, sim: SimState):
         cfg = self.cfg
         ep, hs = sim.ep, sim.humans
         valid = ep.human_valid & hs.present
-        if cfg.humans_in_view_only:
+        xy, heading = hs.xy, hs.heading
+        if cfg.observe == "noisy":
+            valid = ep.human_valid & (sim.track_age <= cfg.obs_noise.track_steps)
+            xy, heading = sim.track_xy, sim.track_heading
+        elif cfg.humans_in_view_only or cfg.observe == "fov":
             valid = valid & self.visible(sim)
         obs = {"pose": sim.pose, "goal": ep.goal,
-               "humans_xy": hs.xy, "humans_heading": hs.heading, "humans_valid": valid,
+               "humans_xy": xy, "humans_heading": heading, "humans_valid": valid,
                "blocked": sim.blocked, "t": sim.t}
         if self.depth_obs:
             obs["depth"] = render_depth(cfg.camera, ep.heights, self.res, sim.pose, hs.xy, ep.human_valid & hs.present,

@@ -62,6 +62,13 @@ def build_env(args):
         if HUMAN_MODELS[model]:
             hum = dataclasses.replace(hum, avoidance=HUMAN_MODELS[model])
     cfg = dataclasses.replace(cfg, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
+    observe = getattr(args, "observe", None)
+    if observe is not None:
+        from envs.config import OBSERVE
+
+        if observe not in OBSERVE:
+            raise ValueError(f"--observe must be one of {list(OBSERVE)}; got {observe!r}")
+        cfg = dataclasses.replace(cfg, observe=observe)
     try:
         cfg = apply_overrides(cfg, getattr(args, "env", None))
     except ValueError as e:
@@ -125,6 +132,10 @@ def add_common(p):
     p.add_argument("--humans-model", default=None,
                    help="walkers (the preset's waypoint walkers, default) or social_force (Helbing and Molnar's "
                         "model, the robot one of the agents they see)")
+    p.add_argument("--observe", default=None,
+                   help="what the robot observes of the humans: oracle (all, through walls: the paper; default), "
+                        "fov (in view, in range, unoccluded) or noisy (a detector and tracker over fov: noise, "
+                        "missed detections, tracks that end; --env obs_noise.FIELD=VALUE)")
     p.add_argument("--humans-in-view", action="store_true",
                    help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
     p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")

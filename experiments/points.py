@@ -40,7 +40,8 @@ def hyper_json(hyper) -> dict:
 
 # Simulator fields added after points were committed: left out of the digest while they hold the
 # value that reproduces the simulator before them (group, field, that value).
-ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0)]
+ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0), (None, "observe", "oracle"),
+                    (None, "obs_noise", "default")]
 
 
 def fingerprint(env, episodes: int, hyper=None) -> str:
@@ -51,9 +52,13 @@ def fingerprint(env, episodes: int, hyper=None) -> str:
 
     h = hashlib.sha256()
     cfg = dataclasses.asdict(env.cfg)
+    from envs.config import NoisyObsConfig
+
+    defaults = {"default": dataclasses.asdict(NoisyObsConfig())}
     for group, name, off in ADDED_AT_DEFAULT:  # so that committed points keep their names
-        if cfg[group].get(name, off) == off:
-            cfg[group].pop(name, None)
+        d = cfg if group is None else cfg[group]
+        if d.get(name, off) == defaults.get(off, off):
+            d.pop(name, None)
     h.update(json.dumps(cfg, sort_keys=True, default=str).encode())
     if env.fixed_heights is not None:
         h.update(np.asarray(env.fixed_heights).tobytes())

@@ -53,6 +53,11 @@ class SimState:
     track_xy: jax.Array = None
     track_heading: jax.Array = None
     track_age: jax.Array = None
+    # with humans that react to the robot: the same episode's humans without the robot, and the
+    # sums the disturbance metrics read (None otherwise: zero by construction)
+    ghost: HumanState = None
+    dev_sum: jax.Array = None  # sum over steps of the mean distance (m) of a human from its robot-free self
+    extra_path: jax.Array = None  # sum over humans of path walked (m) minus the robot-free path
 
 
 class SocialNavEnv(Env):
@@ -81,6 +86,8 @@ class SocialNavEnv(Env):
             self.frames_per_step = ethucy.sim_step_s(cfg.humans.step_m) / ethucy.FRAME_S
         self.fixed_heights = None if heights is None else jnp.asarray(heights, jnp.float32)
         self.route_factor = coarse_factor(cfg)
+        # humans that react to the robot: track the robot-free episode for the disturbance metrics
+        self.disturbs = self.replay is None and (cfg.humans.react_to_robot or cfg.humans.avoidance == "social_force")
         self.depth_obs = True  # observe() renders the camera (False: obs has no "depth")
         self._blind = None
 
@@ -159,6 +166,8 @@ class SocialNavEnv(Env):
                        stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
                        path_m=jnp.float32(0.0), psc_steps=jnp.int32(0), min_human_m=d0,
                        bumps=jnp.int32(0), key=k_s)
+        if self.disturbs:
+            sim = sim.replace(ghost=hs, dev_sum=jnp.float32(0.0), extra_path=jnp.float32(0.0))
         if self.cfg.observe == "noisy":
             N = hs.xy.shape[0]
             sim = self.track(sim.replace(track_xy=jnp.zeros((N, 2), jnp.float32), track_heading=jnp.zeros(N, jnp.float32),
@@ -250,6 +259,16 @@ class SocialNavEnv(Env):
             hs = replay_humans(sim.ep, sim.t + 1, sim.humans)
         else:
             hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.route_factor, robot_prev_xy=sim.pose[:2])
+        ghost, dev_sum, extra_path = sim.ghost, sim.dev_sum, sim.extra_path
+        if self.disturbs:  # the same key: the robot-free episode's humans, exactly
+            ghost = step_humans(k_h, sim.ghost, sim.ep, xy, cfg, self.res, self.route_factor,
+                                robot_prev_xy=sim.pose[:2], robot_seen=False)
+            on = sim.ep.human_valid & hs.present
+            n_on = jnp.sum(on.astype(jnp.float32))
+            dev = jnp.where(on, norm2(hs.xy - ghost.xy), 0.0)
+            dev_sum = dev_sum + jnp.where(n_on > 0, jnp.sum(dev) / jnp.maximum(n_on, 1.0), 0.0)
+            walked = norm2(hs.xy - sim.humans.xy) - norm2(ghost.xy - sim.ghost.xy)
+            extra_path = extra_path + jnp.sum(jnp.where(on, walked, 0.0))
         dmin = self.human_distance(xy, hs, sim.ep)
         collided = self.body_gap(pose, hs, sim.ep) < rc.radius_m + cfg.humans.radius_m
         d_psc = dmin
@@ -265,7 +284,8 @@ class SocialNavEnv(Env):
                         psc_steps=sim.psc_steps + (d_psc >= cfg.psc_m).astype(jnp.int32),
                         min_human_m=jnp.minimum(sim.min_human_m, dmin),
                         bumps=sim.bumps + blocked.astype(jnp.int32), key=k_next,
-                        track_xy=sim.track_xy, track_heading=sim.track_heading, track_age=sim.track_age)
+                        track_xy=sim.track_xy, track_heading=sim.track_heading, track_age=sim.track_age,
+                        ghost=ghost, dev_sum=dev_sum, extra_path=extra_path)
         return self.track(new) if cfg.observe == "noisy" else new
 
     def success(self, sim: SimState):

@@ -71,9 +71,12 @@ def _path_heading(field, xy, heading, cell_m, n: int = 5):
     return jnp.where(norm2(d) > 1e-3, jnp.arctan2(d[1], d[0]), heading)
 
 
-def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, robot_prev_xy=None) -> HumanState:
+def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, robot_prev_xy=None,
+                robot_seen: bool = True) -> HumanState:
     """One step of every human. ``robot_xy`` [2]: the robot after its move (m); ``robot_prev_xy``
-    [2] before it (the social force model reads the robot's velocity from the two)."""
+    [2] before it (the social force model reads the robot's velocity from the two).
+    ``robot_seen`` False: the humans of the same episode without the robot (for the disturbance
+    metric: nothing they do depends on it)."""
     hc = cfg_env.humans
     N = hs.xy.shape[0]
     cell_m = f * res
@@ -105,7 +108,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, 
     # Keep apart, one human after the other against the others' positions as already decided
     # this step (so two bodies never come within 2 r + 5 cm): no move into that distance of
     # anyone, nor toward someone close ahead.
-    if hc.react_to_robot:
+    if hc.react_to_robot and robot_seen:
         rrel = robot_xy[None, :] - hs.xy
         near_robot = (dot2(motion, rrel) > 0) & (norm2(rrel) < 1.0)
     else:
@@ -130,7 +133,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, 
     elif hc.avoidance == "social_force":
         rp = robot_xy if robot_prev_xy is None else robot_prev_xy
         xy, vel, blocked = social_force_step(hs, ep, prop, walk, valid, robot_xy, rp, hc, res,
-                                             cfg_env.robot.radius_m)
+                                             cfg_env.robot.radius_m, robot_seen)
     else:
         xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
     if hc.avoidance == "social_force":  # the body faces its velocity (no turning in place)
@@ -279,7 +282,7 @@ def wall_normal(clear_m, res: float, xy):
     return d, jnp.where((n > 1e-9)[..., None], g / jnp.maximum(n, 1e-9)[..., None], 0.0)
 
 
-def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear_m, res, dt):
+def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear_m, res, dt, robot_seen=True):
     """Every human's acceleration (m/s^2) [N, 2]: the drive toward its desired velocity ``desired``
     [N, 2] (m/s; zero while standing), the repulsion of the other present humans and of the
     robot (an agent they see, stepping robot_vel dt_b ahead) weighed by the field of view, and
@@ -304,13 +307,15 @@ def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear
         f = from_agent(xy[j], vel[j])
         on = valid[j] & (jnp.arange(N) != j)
         total = total + jnp.where(on[:, None], f, 0.0)
-    total = total + from_agent(robot_xy, robot_vel)
+    if robot_seen:
+        total = total + from_agent(robot_xy, robot_vel)
     d, n = wall_normal(clear_m, res, xy)
     total = total + n * (SF_U0 / SF_R_M * exp_neg(jnp.maximum(d, 0.0) / SF_R_M))[:, None]
     return jnp.where(valid[:, None], total, 0.0)
 
 
-def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, res, robot_r: float):
+def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, res, robot_r: float,
+                      robot_seen: bool = True):
     """The social force model's step: desired velocity along the route (toward ``prop``, the
     route's step, at the human's own speed; zero while standing), the acceleration integrated over
     one step (semi-implicit Euler, the speed capped at 1.3 times the desired one). Hard limits
@@ -325,7 +330,7 @@ def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, re
     m_len = norm2(motion)
     desired = jnp.where((walk & (m_len > 1e-9))[:, None], motion / jnp.maximum(m_len, 1e-9)[:, None] * v_des[:, None], 0.0)
     robot_vel = (robot_xy - robot_prev_xy) / dt
-    acc = social_force_accel(hs.xy, hs.vel, desired, walk, valid, robot_xy, robot_vel, ep.clear_m, res, dt)
+    acc = social_force_accel(hs.xy, hs.vel, desired, walk, valid, robot_xy, robot_vel, ep.clear_m, res, dt, robot_seen)
     vel = hs.vel + acc * dt
     sp = norm2(vel)
     cap = SF_VMAX * v_des
@@ -340,7 +345,7 @@ def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, re
         j = jnp.argmin(d)
         body = d[j] < gap
         d_robot = norm2(p - robot_xy)
-        near_robot = d_robot < hc.radius_m + robot_r
+        near_robot = (d_robot < hc.radius_m + robot_r) & robot_seen
         wall = ~disk_clear(ep.clear_m, res, p[None], hc.radius_m)[0]
         away_j = hs.xy[i] - xy[j]
         away_r = hs.xy[i] - robot_xy

@@ -14,8 +14,13 @@ def final_score(sr, spl, psc, h_coll):
 
 
 def episode_metrics(success, collided, geodesic_m, path_m, steps, psc_steps, has_humans,
-                    min_human_m, bumps):
+                    min_human_m, bumps, human_deviation_m=None, human_extra_path_m=None):
     """Arrays of shape [E] -> dict of per-episode metric arrays.
+
+    With the disturbance measures (humans that react to the robot): ``human_deviation_m``, the
+    mean over steps of the mean distance of a human from where it would be in the same episode
+    without the robot, and ``human_extra_path_m``, the path the humans walked minus the path
+    they would have walked (m; both 0 for humans that ignore the robot).
 
     SPL = success * l / max(l, p); PSC = steps with every human >= psc_m away / steps taken
     (1 with no humans); Final uses the per-episode values, so its mean is the Final Score.
@@ -27,10 +32,15 @@ def episode_metrics(success, collided, geodesic_m, path_m, steps, psc_steps, has
     spl = success * l / jnp.maximum(jnp.maximum(l, p), 1e-6)
     steps = jnp.maximum(jnp.asarray(steps, jnp.float32), 1.0)
     psc = jnp.where(has_humans, jnp.asarray(psc_steps, jnp.float32) / steps, 1.0)
-    return {"SR": success, "SPL": spl, "PSC": psc, "H_Coll": coll,
-            "Final": final_score(success, spl, psc, coll),
-            "path_m": p, "steps": steps, "min_human_m": jnp.asarray(min_human_m, jnp.float32),
-            "wall_bumps": jnp.asarray(bumps, jnp.float32)}
+    out = {"SR": success, "SPL": spl, "PSC": psc, "H_Coll": coll,
+           "Final": final_score(success, spl, psc, coll),
+           "path_m": p, "steps": steps, "min_human_m": jnp.asarray(min_human_m, jnp.float32),
+           "wall_bumps": jnp.asarray(bumps, jnp.float32)}
+    if human_deviation_m is not None:
+        out["H_dev_m"] = jnp.asarray(human_deviation_m, jnp.float32)
+    if human_extra_path_m is not None:
+        out["H_extra_m"] = jnp.asarray(human_extra_path_m, jnp.float32)
+    return out
 
 
 def aggregate(per_episode: dict) -> dict:

@@ -81,7 +81,11 @@ def _result(env, sim, redraws, rec, summary=None, pstate=None):
     res = {"success": env.success(sim), "collided": sim.collided, "geodesic_m": sim.ep.geodesic_m,
            "path_m": sim.path_m, "steps": sim.t, "psc_steps": sim.psc_steps,
            "has_humans": jnp.any(sim.ep.human_valid), "min_human_m": sim.min_human_m,
-           "bumps": sim.bumps, "ok": sim.ep.ok, "redraws": redraws}
+           "bumps": sim.bumps, "ok": sim.ep.ok, "redraws": redraws,
+           # disturbance (0 when the humans ignore the robot: by construction)
+           "human_deviation_m": (jnp.float32(0.0) if sim.dev_sum is None
+                                 else sim.dev_sum / jnp.maximum(sim.t, 1).astype(jnp.float32)),
+           "human_extra_path_m": jnp.float32(0.0) if sim.extra_path is None else sim.extra_path}
     if rec is not None:
         res.update(rec)
         res["start"] = sim.ep.start
@@ -354,7 +358,8 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     out = jax.tree_util.tree_map(lambda x: x[:E], out)
     out["metrics"] = {k: np.asarray(v) for k, v in episode_metrics(
         out["success"], out["collided"], out["geodesic_m"], out["path_m"], out["steps"],
-        out["psc_steps"], out["has_humans"], out["min_human_m"], out["bumps"]).items()}
+        out["psc_steps"], out["has_humans"], out["min_human_m"], out["bumps"],
+        out["human_deviation_m"], out["human_extra_path_m"]).items()}
     return out
 
 

@@ -16,6 +16,9 @@ from experiments.points import episode_keys, fingerprint, hyper_json, load_point
 from experiments.progress import Progress
 from experiments.stats import EXTRA, METRICS
 
+# how far the robot moves people off their way (humans that react to it; 0 for the others)
+DISTURB = ["H_dev_m", "H_extra_m"]
+
 __all__ = ["episodes_csv", "evaluate", "run", "run_evaluation", "summarise_metric"]
 
 
@@ -89,11 +92,13 @@ def run_evaluation(args, methods, label: str = "evaluate"):
                                  tag=f"-seed{s}" if len(seeds) > 1 else "", params=params,
                                  points_dir=out / "points", fingerprint=fp, pool=pool_of(args)))
     seed_of = np.repeat(seeds, args.episodes)
-    per = {m: {k: np.concatenate([r[m][0][k] for r in per_seed]) for k in METRICS + EXTRA} for m in methods}
+    # the disturbance measures where every point holds them (points written before them do not)
+    extra = EXTRA + [k for k in DISTURB if all(k in r[m][0] for r in per_seed for m in methods)]
+    per = {m: {k: np.concatenate([r[m][0][k] for r in per_seed]) for k in METRICS + extra} for m in methods}
     raw = {m: {k: np.concatenate([r[m][1][k] for r in per_seed]) for k in ("ok", "redraws")} for m in methods}
     summary = {}
     for m in methods:
-        summary[m] = {k: summarise_metric(k, per[m][k], seed_of) for k in METRICS + EXTRA}
+        summary[m] = {k: summarise_metric(k, per[m][k], seed_of) for k in METRICS + extra}
         summary[m]["valid_episode_fraction"] = float(raw[m]["ok"].mean())
         summary[m]["redrawn_episodes"] = int((raw[m]["redraws"] > 0).sum())
     ref = getattr(args, "paired_with", None)
@@ -150,7 +155,8 @@ def summarise_metric(name, x, seed_of) -> dict:
 
 def episodes_csv(per, raw, seed_of, episodes: int) -> str:
     """One row per (method, seed, episode): the per-episode metrics (fractions) and redraws."""
-    cols = METRICS + EXTRA
+    first = next(iter(per.values()), {})
+    cols = METRICS + EXTRA + [k for k in DISTURB if k in first]
     lines = ["method,seed,episode," + ",".join(cols) + ",redraws"]
     for m in per:
         for i in range(len(per[m]["SR"])):

@@ -219,3 +219,35 @@ def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls():
         assert ok.all(), e
         moved += np.abs(np.diff(xy, axis=0))[on[1:]].sum()
     assert moved > 1.0
+
+
+def test_disturbance_is_zero_where_no_human_met_the_robot_and_measured_where_one_did():
+    """Humans that wait for a robot close ahead (``react_to_robot``), a robot turning in place at
+    its start: the robot-free copy of each episode (the same keys, the robot unseen) matches the
+    real one exactly in every episode where no human came within 1 m of the robot, so the
+    deviation there is exactly 0; where one waited for it, the deviation is positive. Humans that
+    ignore the robot read 0 by construction."""
+    import dataclasses
+
+    from envs.env import SocialNavEnv
+    from envs.policy import Policy, static_fn
+    from envs.rollout import run_episodes
+    from sncore.actions import LEFT
+    from tests.test_presets import small
+
+    turn = Policy(static_fn(lambda p, o, s: jnp.int32(0), "turn"), static_fn(lambda p, ps, o, s: (ps, jnp.int32(LEFT)), "turn"),
+                  reads_depth=False)
+    cfg = small("socialnav_map_blocking", max_humans=4, min_humans=4, area_per_human_m2=6.0, react_to_robot=True,
+                on_path_prob=1.0)
+    env = SocialNavEnv(dataclasses.replace(cfg, max_steps=120))
+    keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(2), i))(np.arange(12))
+    out = run_episodes(env, turn, keys, slots=4)
+    dev, extra, near = out["human_deviation_m"], out["human_extra_path_m"], out["min_human_m"]
+    far = near > 1.0 + 0.1  # no human within the 1 m it waits at (0.1 m: a human's step, sub-stepped)
+    assert far.any() and (~far).any()
+    assert np.all(dev[far] == 0.0) and np.all(extra[far] == 0.0)
+    assert dev.max() > 0.0 and np.all(dev >= 0.0)
+    np.testing.assert_array_equal(out["metrics"]["H_dev_m"], dev)
+    blind = run_episodes(SocialNavEnv(dataclasses.replace(env.cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=False))),
+                         turn, keys[:4], slots=4)
+    assert np.all(blind["human_deviation_m"] == 0.0)

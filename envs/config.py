@@ -63,7 +63,7 @@ class RobotConfig:
 
 
 ROUTES = ("stand", "loop")
-AVOIDANCE = ("block", "repel", "social_force")
+AVOIDANCE = ("block", "repel", "social_force", "orca")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +95,8 @@ class HumanConfig:
     # direction plus a push of 8 v exp(-d^2 / 8) away from every human within 2 m in front of it
     # (cos > 0.5), at its own speed; nothing stops two bodies overlapping. "social_force": Helbing
     # and Molnar's social force model (envs/humans.py: published values), the robot one of the
-    # agents they see, walls repulsive; a step into a wall or a body is not taken.
+    # agents they see, walls repulsive; a step into a wall or a body is not taken. "orca": ORCA
+    # crowds (RVO2 as iGibson builds them, the robot an agent), with the same hard limits.
     avoidance: str = "block"
     # chance an episode starts with human 0 inside the robot's footprint (its centre within 0.2 m
     # of the robot's, so the first step counts a collision); the released benchmark's episodes

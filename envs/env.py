@@ -87,7 +87,7 @@ class SocialNavEnv(Env):
         self.fixed_heights = None if heights is None else jnp.asarray(heights, jnp.float32)
         self.route_factor = coarse_factor(cfg)
         # humans that react to the robot: track the robot-free episode for the disturbance metrics
-        self.disturbs = self.replay is None and (cfg.humans.react_to_robot or cfg.humans.avoidance == "social_force")
+        self.disturbs = self.replay is None and (cfg.humans.react_to_robot or cfg.humans.avoidance in ("social_force", "orca"))
         self.depth_obs = True  # observe() renders the camera (False: obs has no "depth")
         self._blind = None
 

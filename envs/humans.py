@@ -96,7 +96,7 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, 
 
     prop, want = jax.vmap(move_one)(jnp.arange(N))
     moving = (hs.stand <= 0) & valid & ~hs.finished
-    if hc.turn_deg > 0 and hc.avoidance != "social_force":
+    if hc.turn_deg > 0 and hc.avoidance not in ("social_force", "orca"):
         # body yaw: turn in place toward the path while it is more than turn_tol off, then walk
         err = wrap_angle(want - hs.heading)
         aligned = jnp.abs(err) <= hc.turn_tol_rad
@@ -130,13 +130,13 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, 
         # a human waiting for the robot (``react_to_robot``) stands this step, as under blocking
         xy, _ = repel_step(hs, ep, prop, walk & ~near_robot, valid, hc, res)
         blocked = walk & near_robot
-    elif hc.avoidance == "social_force":
+    elif hc.avoidance in ("social_force", "orca"):
         rp = robot_xy if robot_prev_xy is None else robot_prev_xy
-        xy, vel, blocked = social_force_step(hs, ep, prop, walk, valid, robot_xy, rp, hc, res,
-                                             cfg_env.robot.radius_m, robot_seen)
+        step = social_force_step if hc.avoidance == "social_force" else orca_crowd_step
+        xy, vel, blocked = step(hs, ep, prop, walk, valid, robot_xy, rp, hc, res, cfg_env.robot.radius_m, robot_seen)
     else:
         xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
-    if hc.avoidance == "social_force":  # the body faces its velocity (no turning in place)
+    if hc.avoidance in ("social_force", "orca"):  # the body faces its velocity (no turning in place)
         heading = jnp.where(norm2(vel) > 1e-3, jnp.arctan2(vel[:, 1], vel[:, 0]), hs.heading)
     elif hc.turn_deg > 0:
         heading = jnp.where(moving, wrap_angle(hs.heading + jnp.clip(err, -turn, turn)), hs.heading)
@@ -335,6 +335,58 @@ def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, re
     sp = norm2(vel)
     cap = SF_VMAX * v_des
     vel = jnp.where((sp > cap)[:, None], vel * (cap / jnp.maximum(sp, 1e-9))[:, None], vel)
+    return _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen)
+
+
+# ORCA crowds as iGibson's social navigation task builds them with RVO2 (shared notes, peers):
+# neighbour distance 5 m, time horizon 2 s, every agent (the robot too) taking half of each
+# avoidance (RVO2's reciprocity), radii as the bodies' plus 5 cm, each human's speed at most its own.
+ORCA_NEIGHBOR_M = 5.0
+ORCA_HORIZON_S = 2.0
+ORCA_MARGIN_M = 0.05
+
+
+def orca_crowd_velocity(xy, vel_step, pref, speed, valid, robot_xy, robot_step, hc, robot_r, tau_steps,
+                        robot_seen=True):
+    """Every human's ORCA velocity (m per step) [N, 2]: the one closest to its preferred step
+    ``pref`` [N, 2] within its speed ``speed`` [N] and the half-planes of the other present humans
+    and of the robot (an agent stepping ``robot_step`` [2]) within ``ORCA_NEIGHBOR_M``, each
+    agent responsible for half (RVO2's ``computeNewVelocity``, ``envs.baselines.orca``)."""
+    from envs.baselines.orca import orca_lines, solve
+
+    N = xy.shape[0]
+    pos = jnp.concatenate([xy, robot_xy[None]])
+    vels = jnp.concatenate([vel_step, robot_step[None]])
+    comb = jnp.concatenate([jnp.full(N, 2 * hc.radius_m + ORCA_MARGIN_M), jnp.full(1, hc.radius_m + robot_r + ORCA_MARGIN_M)])
+    on = jnp.concatenate([valid, jnp.array([robot_seen])])
+
+    def one(i):
+        point, direction = orca_lines(xy[i], vel_step[i], pos, vels, comb, tau_steps, 0.5)
+        near = on & (jnp.arange(N + 1) != i) & (norm2(pos - xy[i][None]) <= ORCA_NEIGHBOR_M)
+        return solve(point, direction, near, speed[i], pref[i])
+
+    return jnp.where(valid[:, None], jax.vmap(one)(jnp.arange(N)), 0.0)
+
+
+def orca_crowd_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, res, robot_r: float,
+                    robot_seen: bool = True):
+    """ORCA crowds: each walking human prefers its route's step (toward ``prop``, at its own
+    speed; standing: zero), takes its ORCA velocity, then the hard limits of ``_settle``.
+    Returns (xy [N, 2], vel [N, 2] m/s, blocked bool[N])."""
+    dt = hc.step_m / SF_SPEED_MS  # s per simulator step (as the social force model)
+    pref = jnp.where(walk[:, None], prop - hs.xy, 0.0)
+    v = orca_crowd_velocity(hs.xy, hs.vel * dt, pref, ep.human_speed, valid, robot_xy, robot_xy - robot_prev_xy,
+                            hc, robot_r, ORCA_HORIZON_S / dt, robot_seen)
+    return _settle(hs, ep, v / dt, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen)
+
+
+def _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen):
+    """The hard limits of the force-based models: each human in turn (against the others'
+    positions as already decided this step) takes its step ``vel dt`` unless it would put the body
+    in a wall, within 2 r + 5 cm of another body or within r + the robot's radius of the robot; then
+    the part of the step along what blocks it, else none. Returns (xy [N, 2], vel [N, 2] m/s,
+    blocked bool[N]: walking humans that could not move)."""
+    N = hs.xy.shape[0]
     idx = jnp.arange(N)
     _, wall_n = wall_normal(ep.clear_m, res, hs.xy)
     gap = 2 * hc.radius_m + 0.05

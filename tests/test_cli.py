@@ -34,7 +34,7 @@ def test_bench_eikonal_writes_json(tmp_path, capsys):
     (["evaluate", "--preset", "habitat"], "--preset"),
     (["evaluate", "--methods", "astar", "--paired-with", "orca"], "--paired-with"),
     (["evaluate", "--pool", "gpu"], "--pool"),
-    (["evaluate", "--humans-model", "orca"], "--humans-model"),
+    (["evaluate", "--humans-model", "rvo"], "--humans-model"),
     (["evaluate", "--observe", "xray"], "--observe"),
     (["evaluate", "--env", "obs_noise.detect_prob=1.5"], "obs_noise.detect_prob"),
     (["bench", "end_to_end", "--pool", "serial,vmap"], "--pool"),

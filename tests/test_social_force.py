@@ -78,7 +78,8 @@ def _walk(ep, xy0, goals, steps, robot=(-10.0, -10.0), hc=None):
         prop = xy + d / jnp.maximum(dist, 1e-9) * jnp.minimum(dist, ep.human_speed[:, None])
         walk = dist[:, 0] > 0.1
         hs = types.SimpleNamespace(xy=xy, vel=vel)
-        nxy, nvel, _ = H.social_force_step(hs, ep, prop, walk, valid, robot, robot, hc, RES, 0.25)
+        step = H.orca_crowd_step if hc.avoidance == "orca" else H.social_force_step
+        nxy, nvel, _ = step(hs, ep, prop, walk, valid, robot, robot, hc, RES, 0.25)
         return (nxy, nvel), nxy
 
     (_, _), path = jax.lax.scan(step, (jnp.asarray(xy0, jnp.float32), jnp.zeros((N, 2), jnp.float32)), None, steps)
@@ -184,7 +185,8 @@ def test_accel_adds_the_drive_the_view_weighted_neighbours_and_the_wall_as_publi
     np.testing.assert_allclose(a[0], [-10.0 / 0.2 * math.exp(-0.475 / 0.2), 0.0], rtol=1e-5, atol=1e-6)
 
 
-def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls():
+@pytest.mark.parametrize("model", ["social_force", "orca"])
+def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls(model):
     """Whole episodes (A*, the default preset's kinematics on a small scene, crowded): at every
     recorded step no two present humans closer than 2 r + 5 cm and no human body in a wall; the
     humans do move; and one slot on one device gives the same bits as two slots on each of two."""
@@ -196,7 +198,7 @@ def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls():
     from envs.rollout import run_episodes
     from tests.test_presets import small
 
-    cfg = small("socialnav_map", max_humans=4, min_humans=3, area_per_human_m2=6.0, avoidance="social_force")
+    cfg = small("socialnav_map", max_humans=4, min_humans=3, area_per_human_m2=6.0, avoidance=model)
     env = SocialNavEnv(dataclasses.replace(cfg, max_steps=80))
     pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(11), i))(np.arange(6))
@@ -251,3 +253,50 @@ def test_disturbance_is_zero_where_no_human_met_the_robot_and_measured_where_one
     blind = run_episodes(SocialNavEnv(dataclasses.replace(env.cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=False))),
                          turn, keys[:4], slots=4)
     assert np.all(blind["human_deviation_m"] == 0.0)
+
+
+def test_orca_crowd_velocities_equal_the_numpy_rvo2_port_per_human():
+    """Each human's ORCA velocity: RVO2's lines against the other humans and the robot (half the
+    avoidance each, combined radii, the neighbour distance) and its linear program, as the NumPy
+    port of RVO2 in tests/test_orca.py computes them one agent at a time."""
+    from tests.test_orca import np_lines, np_solve
+
+    hc = HumanConfig(avoidance="orca")
+    rng = np.random.default_rng(4)
+    fn = jax.jit(lambda *a: H.orca_crowd_velocity(*a, hc, 0.25, 32.0))
+    for _ in range(6):
+        N = 4
+        xy = rng.uniform(0, 4, (N, 2))
+        vel = rng.normal(size=(N, 2)) * 0.05
+        pref = rng.normal(size=(N, 2)) * 0.06
+        speed = rng.uniform(0.06, 0.1, N)
+        valid = np.array([True, True, True, rng.random() < 0.5])
+        robot, rstep = rng.uniform(0, 4, 2), rng.normal(size=2) * 0.1
+        got = np.asarray(fn(jnp.asarray(xy, jnp.float32), jnp.asarray(vel, jnp.float32), jnp.asarray(pref, jnp.float32),
+                            jnp.asarray(speed, jnp.float32), jnp.asarray(valid), jnp.asarray(robot, jnp.float32),
+                            jnp.asarray(rstep, jnp.float32)))
+        for i in range(N):
+            if not valid[i]:
+                assert np.all(got[i] == 0)
+                continue
+            lines = []
+            for j in range(N + 1):
+                if j == i or (j < N and not valid[j]):
+                    continue
+                op, ov = (xy[j], vel[j]) if j < N else (robot, rstep)
+                if np.linalg.norm(op - xy[i]) > H.ORCA_NEIGHBOR_M:
+                    continue
+                r = 2 * 0.3 + 0.05 if j < N else 0.3 + 0.25 + 0.05
+                lines += np_lines(xy[i], vel[i], [(op, ov)], r, 32.0, 0.5)
+            want = np_solve(lines, speed[i], pref[i])
+            np.testing.assert_allclose(got[i], want, atol=2e-5)
+
+
+def test_orca_humans_head_on_pass_without_touching():
+    ep, _ = _world()
+    hc = HumanConfig(avoidance="orca")
+    path = _walk(ep, [[1.0, 3.2], [5.4, 3.21]], [[5.4, 3.2], [1.0, 3.21]], 160, hc=hc)
+    gap = np.linalg.norm(path[:, 0] - path[:, 1], axis=1)
+    assert gap.min() >= 2 * 0.3 + 0.05 - 1e-6
+    assert np.abs(path[:, :, 1] - 3.2).max() > 0.15
+    assert path[-1, 0, 0] > 5.0 and path[-1, 1, 0] < 1.4

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import pathlib
 
 # row -> (the paper's text, the released code, snmap's default)
@@ -76,9 +77,13 @@ CHOICES = {
 }
 
 
-def method_table(doc) -> str:
+WHOLE = "docs/results/departures/whole"  # the released method as a whole, 3 x 1,000 default episodes
+
+
+def method_table(doc, whole=None) -> str:
     """The departures table: one line per row (its paired effect against ``REF``) with the choice
-    made for it, then the chosen defaults and the released method as a whole."""
+    made for it, then the chosen defaults and the released method as a whole (``whole``: the
+    results.json of ``WHOLE``'s run, when there is one)."""
     m = doc["methods"]
     head = ("| row | paper's text | released code | snmap before | SR | H-Coll | Final | default chosen, and why |\n"
             "|---|---|---|---|---|---|---|---|")
@@ -100,6 +105,12 @@ def method_table(doc) -> str:
         lines.append(f"\nPaired differences (x100, 95% normal interval) from `{REF}` (snmap before the "
                      f"departures were measured) on the same {doc['episodes']} x {len(doc['seeds'])} episodes "
                      f"(SR {_abs(full['SR'])}, H-Coll {_abs(full['H_Coll'])}, Final {_abs(full['Final'])}).")
+    if whole is not None and "socialnav_map" in whole["methods"].get("socialnav_map/released", {}).get("paired_vs", {}):
+        d = whole["methods"]["socialnav_map/released"]["paired_vs"]["socialnav_map"]
+        n = whole["episodes"] * len(whole["seeds"])
+        lines.append(f"\nThe released method as a whole against the defaults chosen (`socialnav_map/released` - "
+                     f"`socialnav_map`) on {n} episodes of the default preset (the released benchmark's rules; "
+                     f"`{WHOLE}`): " + ", ".join(f"{k.replace('_', '-')} {_cell(d[k])}" for k in METRICS) + ".")
     if "socialnav_map" in m.get("socialnav_map/released", {}).get("paired_vs", {}):
         d = m["socialnav_map/released"]["paired_vs"]["socialnav_map"]
         lines.append("\nThe released method against the defaults chosen (`socialnav_map/released` - `socialnav_map`): "
@@ -207,9 +218,11 @@ def run(args) -> int:
             check_common(a, methods)
             run_evaluation(a, methods, label="departures")
         doc = finished_doc(args, methods)  # from the points: the same table whether run or read
+        wf = out / "whole" / "results.json"
+        whole = json.loads(wf.read_text()) if wf.exists() else None
         if REF in doc["methods"] and is_main():
-            write_text(out / "departures.md", method_table(doc) + "\n")
-            print(method_table(doc))
+            write_text(out / "departures.md", method_table(doc, whole) + "\n")
+            print(method_table(doc, whole))
     if args.part in ("benchmark", "all") and args.table_only:
         write_text(out / "benchmark.md", bench_table(out) + "\n")
         print(bench_table(out))

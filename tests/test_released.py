@@ -263,6 +263,12 @@ def test_departures_tables_recompute_from_the_runs(tmp_path):
     line = [ln for ln in table.splitlines() if ln.startswith("| fusion |")][0]
     want = f"{100 * d['mean']:+.2f} [{100 * d['ci95'][0]:+.2f}, {100 * d['ci95'][1]:+.2f}]"
     assert line.count(want) == 3 and "window" not in table
+    assert "as a whole" not in table
+    # the released method as a whole, from its own run's results.json (3 seeds of 50 here)
+    whole = {"episodes": 50, "seeds": [0, 1, 2], "methods": {"socialnav_map/released": {
+        "paired_vs": {"socialnav_map": {k: d for k in ("SR", "H_Coll", "Final")}}}}}
+    last = [ln for ln in departures.method_table(doc, whole).splitlines() if "as a whole" in ln][0]
+    assert last.count(want) == 3 and "on 150 episodes" in last
     for row, vals in [("default", np.concatenate([b, rng.random(20)])), ("body", a)]:  # paired on the common 50
         f = tmp_path / "benchmark" / row
         f.mkdir(parents=True)

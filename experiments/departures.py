@@ -217,6 +217,13 @@ def run(args) -> int:
             a.paired_with = REF
             check_common(a, methods)
             run_evaluation(a, methods, label="departures")
+            # the folder's results files hold every finished row, not only those of --rows
+            # (run_evaluation writes what it is given; every point is there, so this only loads)
+            every = [REF] + [f"socialnav_map/released_{k}" for k in DEPARTURES] + ["socialnav_map", "socialnav_map/released"]
+            done = [m for m in every if m in finished_doc(args, every)["methods"]]
+            if set(done) - set(methods):
+                run_evaluation(a, done, label="departures")
+            methods = list(dict.fromkeys(methods + done))
         doc = finished_doc(args, methods)  # from the points: the same table whether run or read
         wf = out / "whole" / "results.json"
         whole = json.loads(wf.read_text()) if wf.exists() else None

@@ -315,6 +315,35 @@ def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
     assert "| fusion |" not in table  # not finished (its file is another method's): no row
 
 
+def test_a_departures_run_of_some_rows_keeps_every_finished_row_in_the_results(tmp_path, capsys):
+    """`snmap departures --rows marks` on a folder where fusion had finished: results.json and
+    episodes.csv still hold fusion (they are rewritten from every finished point, not only --rows)."""
+    import json
+
+    from experiments import departures, stats
+    from experiments.cli import build_parser
+    from experiments.flags import build_env
+    from experiments.points import fingerprint, method_digest, point_path
+    from experiments.stats import EXTRA
+    from sncore.config import parse_set
+
+    args = build_parser().parse_args(["departures", "--part", "method", "--rows", "marks", "--episodes", "5",
+                                      "--out", str(tmp_path)])
+    env = build_env(args)
+    fp = fingerprint(env, 5, parse_set([]))
+    rng = np.random.default_rng(3)
+    (tmp_path / "points").mkdir()
+    for m in (departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion", "socialnav_map"):
+        np.savez(point_path(tmp_path / "points", m, 0, fp + method_digest(env, m, parse_set([]))),
+                 **{f"m_{k}": rng.random(5) for k in stats.METRICS + EXTRA}, r_ok=np.ones(5, bool),
+                 r_redraws=np.zeros(5, int))
+    assert departures.run(args) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert {departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion",
+            "socialnav_map"} <= set(doc["methods"])
+    assert "socialnav_map/released_fusion" in (tmp_path / "episodes.csv").read_text()
+
+
 def test_without_fusion_the_band_covers_both_trajectories_alike():
     """released/no_fusion stamps the band along the history and the orientation trajectories,
     k counting 1..K along each (so the second one's far points are stamped too)."""

@@ -374,5 +374,5 @@ def test_the_committed_departure_points_are_found_by_the_command_that_made_them(
     env = SocialNavEnv(preset("socialnav_map_blocking"))
     fp = fingerprint(env, 1000, parse_set([]))
     for m in [departures.REF, "socialnav_map", *(f"socialnav_map/released_{r}" for r in
-                                                 ("fusion", "footprint", "decay", "around", "clearing", "marks"))]:
+                                                 ("window", "fusion", "footprint", "decay", "around", "clearing", "marks"))]:
         assert point_path(folder, m, 0, fp + method_digest(env, m, parse_set([]))).exists(), m

@@ -66,7 +66,7 @@ REF = "socialnav_map/pre_departures"  # snmap's values on every row before the d
 CHOICES = {
     "window": "192 cells kept (the paper is silent on the local map; released 480): Final and H-Coll the same "
               "within their intervals and SR's gain at the edge of resolution, while the policy step costs 6.4 times "
-              "as much (3.9 against 24.9 ms, bench/window_cost.py) and an episode about 1.8 times",
+              "as much (3.9 against 24.9 ms, bench/window_cost.py)",
     "fusion": "w_base 0.1 and the first 3 points (released: the paper gives neither), alpha 0.5 (the paper's); "
               "no effect either way",
     "footprint": "the 0.25 m disk: the paper's text; the band's effect is unresolved",

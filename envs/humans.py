@@ -318,12 +318,9 @@ def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, re
                       robot_seen: bool = True):
     """The social force model's step: desired velocity along the route (toward ``prop``, the
     route's step, at the human's own speed; zero while standing), the acceleration integrated over
-    one step (semi-implicit Euler, the speed capped at 1.3 times the desired one). Hard limits
-    keep the invariants the forces alone do not guarantee: a step that would put the body in a
-    wall, within 2 r + 5 cm of another body (as already decided this step, one human after the
-    other) or within the robot's radius + r is not taken (velocity zeroed). Returns (xy [N, 2],
-    vel [N, 2] m/s, blocked bool[N])."""
-    N = hs.xy.shape[0]
+    one step (semi-implicit Euler, the speed capped at 1.3 times the desired one), then the hard
+    limits of ``_settle`` (the invariants the forces alone do not keep). Returns (xy [N, 2], vel
+    [N, 2] m/s, blocked bool[N])."""
     dt = hc.step_m / SF_SPEED_MS  # s per simulator step
     motion = prop - hs.xy
     v_des = ep.human_speed / dt  # m/s

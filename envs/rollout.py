@@ -52,10 +52,22 @@ class _Carry:
     t: jax.Array  # int32 [1] steps taken by this device
 
 
+def reset_shape(env, key):
+    """The shapes and dtypes of ``env.reset(key)``'s state (``jax.eval_shape``), traced once per
+    environment and key type: tracing a reset costs about a second, and a pool program needs its
+    shapes in several places."""
+    return _reset_shape(env, tuple(key.shape), key.dtype)
+
+
+@functools.lru_cache(maxsize=64)
+def _reset_shape(env, shape, dtype):
+    return jax.eval_shape(env.reset, jax.ShapeDtypeStruct(shape, dtype))
+
+
 def reset_with_redraws(env, key):
     """Reset with redraws: attempt 0 uses ``key`` itself, attempt a > 0 ``fold_in(key, a)``.
     One traced ``env.reset`` (inside the loop), so the program holds a single copy of it."""
-    proto = jax.eval_shape(env.reset, key)
+    proto = reset_shape(env, key)
     st0 = jax.tree_util.tree_map(lambda x: jnp.zeros(x.shape, x.dtype), proto)
 
     def cond(c):
@@ -105,6 +117,9 @@ def _device_program(env, policy, record: bool, n_slots: int, pool: str = "serial
 
     def new_slot(params, key, idx, active):
         st, redraws = reset_with_redraws(env, key)
+        return fill_slot(params, st, redraws, idx, active)
+
+    def fill_slot(params, st, redraws, idx, active):
         ps = policy.init(params, st.obs, st.pipeline_state)
         rec = None
         if record:
@@ -135,7 +150,8 @@ def _device_program(env, policy, record: bool, n_slots: int, pool: str = "serial
         # empty slots: the first segment fills them (resets live in one place only, which
         # keeps the compiled programs small)
         E = keys.shape[0]
-        proto = jax.eval_shape(lambda: new_slot(params, keys[0], 0, False))
+        # (the slot's shapes from the cached reset shapes: init traces no reset of its own)
+        proto = jax.eval_shape(lambda st: fill_slot(params, st, jnp.int32(0), 0, False), reset_shape(env, keys[0]))
         slots = jax.tree_util.tree_map(lambda x: jnp.zeros((n_slots,) + x.shape, x.dtype), proto)
         res = jax.eval_shape(lambda s: _result(env, s.state.pipeline_state, s.redraws, s.rec, policy.summary,
                                                s.pstate), proto)

@@ -91,9 +91,23 @@ def _row(r, a, per, seed_of):
 
 
 def plot(rows, rs, als, out: pathlib.Path, best):
+    """``figures(...)`` written to ``out``: final_heatmap.png and final_surface.png."""
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    heat, surf = figures(rows, rs, als, best)
+    _save(heat, out / "final_heatmap.png")
+    _save(surf, out / "final_surface.png")
+    plt.close("all")
+
+
+def figures(rows, rs, als, best):
+    """The Final Score (x100) over the r_human x alpha grid as (heatmap, 3-D surface) matplotlib
+    figures, like the paper's Figure 4: ``rows`` are sweep.csv's rows (Final as a fraction), ``rs``
+    and ``als`` the grid's values in order, ``best`` the (r_human, alpha) to mark; the paper's point
+    is marked on the heatmap. Grid points without a row are blank."""
     import matplotlib.pyplot as plt
 
     Z = np.full((len(rs), len(als)), np.nan)
@@ -112,7 +126,7 @@ def plot(rows, rs, als, out: pathlib.Path, best):
     fig.colorbar(im, ax=ax, label="Final (x100)")
     ax.set_title("Final Score over r_human x alpha", fontsize=9)
     fig.tight_layout()
-    _save(fig, out / "final_heatmap.png")
+    heat = fig
     fig = plt.figure(figsize=(6.4, 4.8), dpi=120)
     ax = fig.add_subplot(projection="3d")
     A, R = np.meshgrid(als, rs)
@@ -124,8 +138,7 @@ def plot(rows, rs, als, out: pathlib.Path, best):
     ax.set_zlabel("Final (x100)")
     ax.set_title("Final Score (like the paper's Figure 4)", fontsize=9)
     fig.tight_layout()
-    _save(fig, out / "final_surface.png")
-    plt.close("all")
+    return heat, fig
 
 
 def _step(v):

@@ -15,7 +15,7 @@ import numpy as np
 
 from experiments import stats
 
-__all__ = ["PAPER", "ROWS", "figure", "latex", "markdown", "report", "verdict"]
+__all__ = ["PAPER", "ROWS", "draw", "figure", "latex", "markdown", "report", "verdict"]
 
 ROWS = ["no_intermediate_goal", "no_history", "no_orientation", "no_fusion", "no_dynamic_obstacles"]
 LABELS = {"": "SocialNav-Map (Full)", "no_intermediate_goal": "w/o Intermediate Goal",
@@ -158,14 +158,20 @@ def latex(rep: dict) -> str:
 
 
 def figure(rep: dict, path) -> None:
-    """Each variant's paired Final difference with its 95% interval, one colour per full method,
-    the paper's differences as red markers."""
-    import matplotlib
-
-    matplotlib.use("Agg")
+    """``draw(rep)`` written to ``path`` (PNG)."""
     import matplotlib.pyplot as plt
 
     from experiments.files import write_figure
+
+    fig = draw(rep)
+    write_figure(fig, path)
+    plt.close(fig)
+
+
+def draw(rep: dict):
+    """Each variant's paired Final difference with its 95% interval, one colour per full method,
+    the paper's differences as red markers; returns the matplotlib figure."""
+    import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(7.5, 3.6), dpi=120)
     n = max(len(rep), 1)
@@ -183,5 +189,4 @@ def figure(rep: dict, path) -> None:
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title("Table II: paired differences, 95% intervals", fontsize=9)
     fig.tight_layout()
-    write_figure(fig, path)
-    plt.close(fig)
+    return fig

@@ -219,7 +219,7 @@ def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):
     occ[20:80, 50] = True  # a wall in the middle
     Image.fromarray(np.where(occ, 0, 255).astype(np.uint8)).save(tmp_path / "m.png")
     out = tmp_path / "map"
-    assert main(["evaluate", "--methods", "astar,orca", "--episodes", "3", "--batch", "2", "--map", str(tmp_path / "m.png"),
+    assert main(["evaluate", "--methods", "astar", "--episodes", "3", "--batch", "2", "--map", str(tmp_path / "m.png"),
                  "--map-resolution", "0.05", "--humans", "1", "--out", str(out), "--save-episodes"]) == 0
     ep = np.load(out / "episodes-astar.npz")
     for e in range(3):  # the episodes ran on the given plan

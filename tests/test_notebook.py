@@ -30,3 +30,83 @@ def test_explore_notebook_runs(monkeypatch):
     # the recorded episode (render's step loop) is episode 0 of the pool's batch
     for k in ("SR", "H_Coll", "Final", "steps"):
         assert rec["metrics"][k] == pytest.approx(float(per["socialnav_map"][k][0]), rel=1e-5), k
+
+
+PAPER_NB = NB.parent / "paper_figures.ipynb"
+
+
+def _run_cells(path, env):
+    """Each code cell's printed text, the namespace and the figures drawn (the notebook's code, as
+    notebooks/execute.py runs it)."""
+    import contextlib
+    import io
+    import os
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    old = {k: os.environ.get(k) for k in env}
+    os.environ.update(env)
+    try:
+        ns, printed, figs = {"__name__": "__notebook__"}, [], 0
+        for i, c in enumerate(c for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "code"):
+            buf = io.StringIO()
+            with contextlib.redirect_stdout(buf):
+                exec(compile("".join(c["source"]), f"{path.name}[cell {i}]", "exec"), ns)
+            printed.append(buf.getvalue())
+            figs += len(plt.get_fignums())
+            plt.close("all")
+        return ns, printed, figs
+    finally:
+        for k, v in old.items():
+            if v is None:
+                os.environ.pop(k, None)
+            else:
+                os.environ[k] = v
+
+
+def test_paper_figures_notebook_recomputes_table2_from_the_episodes_and_ships_its_outputs(monkeypatch):
+    import csv
+
+    import numpy as np
+
+    root = NB.parents[1]
+    monkeypatch.chdir(root)  # the notebook's default: docs/results from the project root
+    monkeypatch.delenv("SNMAP_RESULTS", raising=False)
+    ns, printed, figs = _run_cells(PAPER_NB, {})
+    # the shipped outputs are what the notebook prints on the shipped results (not stale)
+    stored = ["".join("".join(o["text"]) for o in c["outputs"] if o.get("name") == "stdout")
+              for c in json.loads(PAPER_NB.read_text())["cells"] if c["cell_type"] == "code"]
+    assert printed == stored
+    rep, csv_path = ns["rep"], root / "docs" / "results" / "table2" / "episodes.csv"
+    if not csv_path.exists():
+        assert rep == {}
+        return
+    assert rep and figs >= 1
+    # an independent pairing: variant - full on the (seed, episode) rows both hold, from the CSV
+    per = {}
+    with csv_path.open() as f:
+        for r in csv.DictReader(f):
+            per.setdefault(r["method"], {})[(int(r["seed"]), int(r["episode"]))] = float(r["Final"])
+    for full, r in rep.items():
+        for row in ("no_intermediate_goal", "no_history", "no_orientation", "no_fusion", "no_dynamic_obstacles"):
+            var = per[f"{full}/{row}"]
+            keys = sorted(set(var) & set(per[full]))
+            assert r["episodes"] == len(keys)
+            d = np.array([var[k] - per[full][k] for k in keys])
+            half = 1.96 * d.std(ddof=1) / np.sqrt(d.size)
+            got = r["rows"][row]["paired"]["Final"]
+            np.testing.assert_allclose([got["mean"], *got["ci95"]], [d.mean(), d.mean() - half, d.mean() + half],
+                                       rtol=0, atol=1e-9)
+            lo, hi = got["ci95"]
+            want = ("unresolved" if lo <= 0 <= hi else
+                    "reproduces" if (d.mean() > 0) == (r["rows"][row]["paper_diff_final"] > 0) else "contradicts")
+            assert r["rows"][row]["verdict"] == want
+
+
+def test_paper_figures_notebook_says_what_is_missing(tmp_path):
+    ns, printed, figs = _run_cells(PAPER_NB, {"SNMAP_RESULTS": str(tmp_path)})
+    assert ns["rep"] == {} and ns["rows"] == [] and figs == 0
+    assert "not run yet: snmap ablation" in printed[1] and "not run yet: snmap sweep" in printed[3]

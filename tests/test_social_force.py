@@ -185,16 +185,12 @@ def test_accel_adds_the_drive_the_view_weighted_neighbours_and_the_wall_as_publi
     np.testing.assert_allclose(a[0], [-10.0 / 0.2 * math.exp(-0.475 / 0.2), 0.0], rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("model", ["social_force", "orca"])
-def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls(model):
-    """Whole episodes (A*, the default preset's kinematics on a small scene, crowded): at every
-    recorded step no two present humans closer than 2 r + 5 cm and no human body in a wall; the
-    humans do move; and one slot on one device gives the same bits as two slots on each of two."""
+def _crowd_run(model, slots, devices=None):
+    """A* on 6 crowded episodes of the default preset's kinematics on a small scene under ``model``."""
     import dataclasses
 
     from envs.baselines.astar import astar
     from envs.env import SocialNavEnv
-    from envs.geometry import disk_clear
     from envs.rollout import run_episodes
     from tests.test_presets import small
 
@@ -202,13 +198,31 @@ def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls(model):
     env = SocialNavEnv(dataclasses.replace(cfg, max_steps=80))
     pol = astar(env.res, env.cfg.robot.radius_m, env.cfg.success_m, env.cfg.robot.turn_deg)
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(11), i))(np.arange(6))
-    out = run_episodes(env, pol, keys, slots=3, record=True)
-    one = run_episodes(env, pol, keys, slots=1, devices=1, record=True)  # another layout: the same bits
+    return cfg, env, run_episodes(env, pol, keys, slots=slots, devices=devices, record=True)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", ["social_force", "orca"])
+def test_episodes_under_reacting_crowds_do_not_depend_on_the_layout(model):
+    """One slot on one device gives the same bits as two slots on each of two devices (a second
+    pool program per model: in the slow step; the walkers' layouts are tested in the main one)."""
+    out = _crowd_run(model, 3)[2]
+    one = _crowd_run(model, 1, devices=1)[2]
     for k in ("robot", "humans", "steps", "min_human_m", "psc_steps", "collided"):
         np.testing.assert_array_equal(one[k], out[k], err_msg=k)
+
+
+@pytest.mark.parametrize("model", ["social_force", "orca"])
+def test_episodes_under_social_force_keep_bodies_apart_and_out_of_walls(model):
+    """Whole episodes (A*, the default preset's kinematics on a small scene, crowded): at every
+    recorded step no two present humans closer than 2 r + 5 cm and no human body in a wall; the
+    humans do move."""
+    from envs.geometry import disk_clear
+
+    cfg, env, out = _crowd_run(model, 3)
     hum, present, valid = out["humans"][..., :2], out["present"], out["human_valid"]
     moved = 0.0
-    for e in range(len(keys)):
+    for e in range(len(out["steps"])):
         T = int(out["steps"][e]) + 1
         on = present[e, :T] & valid[e][None]
         xy = hum[e, :T]
@@ -250,9 +264,16 @@ def test_disturbance_is_zero_where_no_human_met_the_robot_and_measured_where_one
     assert np.all(dev[far] == 0.0) and np.all(extra[far] == 0.0)
     assert dev.max() > 0.0 and np.all(dev >= 0.0)
     np.testing.assert_array_equal(out["metrics"]["H_dev_m"], dev)
-    blind = run_episodes(SocialNavEnv(dataclasses.replace(env.cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=False))),
-                         turn, keys[:4], slots=4)
-    assert np.all(blind["human_deviation_m"] == 0.0)
+    # humans that ignore the robot keep no robot-free copy (traced shapes: no program compiled),
+    # and a state without one reads 0 in the pool's results
+    from envs.rollout import _result, reset_shape
+
+    blind = SocialNavEnv(dataclasses.replace(env.cfg, humans=dataclasses.replace(cfg.humans, react_to_robot=False)))
+    proto = reset_shape(blind, keys[0]).pipeline_state
+    assert not blind.disturbs and proto.dev_sum is None and proto.ghost is None and proto.extra_path is None
+    assert reset_shape(env, keys[0]).pipeline_state.dev_sum is not None
+    res = _result(blind, jax.tree_util.tree_map(lambda x: jnp.ones(x.shape, x.dtype), proto), jnp.int32(0), None)
+    assert float(res["human_deviation_m"]) == 0.0 and float(res["human_extra_path_m"]) == 0.0
 
 
 def test_orca_crowd_velocities_equal_the_numpy_rvo2_port_per_human():

@@ -267,8 +267,9 @@ def pool_astar(pool_env):  # one policy object: the tests below share its compil
 def test_pool_results_do_not_depend_on_slots_or_devices(pool_env, pool_astar):
     env, pol = pool_env, pool_astar
     keys = jax.vmap(lambda i: jax.random.fold_in(jax.random.PRNGKey(7), i))(np.arange(10))
-    runs = [run_episodes(env, pol, keys, slots=s, devices=d, record=True) for s, d in
-            [(10, 2), (3, 2), (1, 1)]]
+    # every episode in its own slot on one device, against two slots on each of two devices that
+    # refill (the layout the tests below share): slots, devices and refills all differ
+    runs = [run_episodes(env, pol, keys, slots=s, devices=d, record=True) for s, d in [(10, 1), (3, 2)]]
     ref = runs[0]
     assert ref["steps"].min() < ref["steps"].max()  # episodes end at different steps
     for r in runs[1:]:

@@ -44,6 +44,11 @@ ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0), (None, "observe", "or
                     (None, "obs_noise", "default")]
 
 
+# Method fields added with SocialNav-Map+'s safety layer: left out of a method's digest while
+# the layer is off (they cannot change its results), so that committed points keep their names.
+SAFETY_FIELDS = ("safety", "safe_m", "safety_steps")
+
+
 def fingerprint(env, episodes: int, hyper=None) -> str:
     """12 hex digits of what decides an evaluation's per-episode results apart from the method (see
     the module): the environment, the episode count and the user's settings (``hyper``'s fields
@@ -97,6 +102,10 @@ def method_digest(env, name: str, hyper, params=None) -> str:
         return params_digest(name, params)
     doc = {"hyper": hyper_json(method_hyper(name, hyper)),
            "shapes": dataclasses.asdict(policy_config(env, name))}
+    if not doc["hyper"]["safety"]:  # fields added with the safety layer: no effect while it is off
+        for k in SAFETY_FIELDS:
+            doc["hyper"].pop(k, None)
+        doc["shapes"].pop("robot_forward_m", None)
     return "-" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:8]
 
 

@@ -46,6 +46,7 @@ class PolicyConfig:
     lost_steps: int = 0  # steps without a path (turning to look) before giving up with stop; 0 = one full turn
     robot_turn_deg: float = 14.3  # the robot's turn step (from the environment): sets a full turn's steps
     max_steps: int = 500  # longest episode (from the environment): the dynamic layer is int16 up to 31,766
+    robot_forward_m: float = 0.208  # the robot's forward step (from the environment): the safety layer's candidate move
 
     def __post_init__(self):
         _check("map_cells", self.map_cells, 32, MAX_MAP_CELLS)
@@ -64,6 +65,7 @@ class PolicyConfig:
         _check("lost_steps", self.lost_steps, 0, 10000)
         _check("robot_turn_deg", self.robot_turn_deg, 1.0, 90.0)
         _check("max_steps", self.max_steps, 1, 100000)
+        _check("robot_forward_m", self.robot_forward_m, 0.01, 1.0)
 
     @property
     def give_up_steps(self) -> int:
@@ -81,7 +83,8 @@ class PolicyConfig:
         res = env_cfg.scene.resolution_m
         kw.setdefault("window_cells", PolicyConfig.window_cells)
         base = dict(resolution_m=res, max_humans=env_cfg.humans.max_humans,
-                    robot_turn_deg=env_cfg.robot.turn_deg, max_steps=env_cfg.max_steps,
+                    robot_turn_deg=env_cfg.robot.turn_deg, robot_forward_m=env_cfg.robot.forward_m,
+                    max_steps=env_cfg.max_steps,
                     map_cells=map_cells_for(env_cfg.scene.size_m, res, kw["window_cells"]))
         base.update(kw)
         return PolicyConfig.for_camera(env_cfg.camera, **base)
@@ -142,6 +145,10 @@ class Hyper:
     v_lag_decay: float = 0.966
     v_scale: float = 1.0
     v_damping: float = 0.998
+    # SocialNav-Map+ (``sncore.safety``): the next-step safety layer, off in SocialNav-Map
+    safety: bool = False
+    safe_m: float = 0.6  # m: the clearance to a human's constant-velocity position below which the layer acts
+    safety_steps: float = 3.0  # steps ahead it looks (at most ``PolicyConfig.horizon``)
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""
@@ -160,6 +167,8 @@ class Hyper:
         _check("v_lag_decay", float(self.v_lag_decay), 0.0, 1.0)
         _check("v_scale", float(self.v_scale), 0.0, 3.0)
         _check("v_damping", float(self.v_damping), 0.0, 1.0)
+        _check("safe_m", float(self.safe_m), 0.0, 5.0)
+        _check("safety_steps", float(self.safety_steps), 0.0, cfg.horizon)
         return self
 
 

@@ -15,7 +15,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from sncore import coords, dynamic, planner, prediction, projection
+from sncore import coords, dynamic, planner, prediction, projection, safety
 from sncore.eikonal import distance_field
 from sncore.config import Hyper, PolicyConfig
 
@@ -66,8 +66,15 @@ DEPARTURES = {
     "clearing": ({"released_clearing": True}, {}),
     "marks": ({"released_marks": True}, {}),
 }
+# SocialNav-Map+ (a method of this project, not the paper's): the constant-velocity predictor in
+# place of the paper's fusion (the velocity predictor with lag decay 0, scale 1, no damping: the
+# model the calibrated one has not yet beaten on scenes it was not fitted on) and the next-step
+# safety layer (``sncore.safety``). Each addition is a switch: socialnav_map_plus/no_...
+PLUS_HYPER = {"velocity_predictor": True, "v_lag_decay": 0.0, "v_scale": 1.0, "v_damping": 1.0, "safety": True}
+PLUS_ABLATIONS = {"no_safety": {"safety": False}, "no_velocity": {"velocity_predictor": False}}
 # full methods: (Hyper values, PolicyConfig values)
 BASES = {"socialnav_map": ({}, {}), "socialnav_map/released": (RELEASED_HYPER, RELEASED_SHAPES),
+         "socialnav_map_plus": (PLUS_HYPER, {}),
          "socialnav_map/pre_departures": (PRE_DEPARTURES_HYPER, PRE_DEPARTURES_SHAPES)}
 BASES.update({f"socialnav_map/released_{k}": ({**PRE_DEPARTURES_HYPER, **h}, {**PRE_DEPARTURES_SHAPES, **sh})
               for k, (h, sh) in DEPARTURES.items()})
@@ -79,6 +86,7 @@ ABLATIONS = {"no_intermediate_goal": {"intermediate_goal": False}, "no_history":
 VARIANTS = {name: (name, {}) for name in BASES}
 VARIANTS.update({f"{b}/{a}": (b, sw) for b in ("socialnav_map", "socialnav_map/released") for a, sw in ABLATIONS.items()})
 VARIANTS["socialnav_map/velocity"] = ("socialnav_map", {"velocity_predictor": True})
+VARIANTS.update({f"socialnav_map_plus/{a}": ("socialnav_map_plus", sw) for a, sw in PLUS_ABLATIONS.items()})
 
 
 def _variant(variant: str):
@@ -276,10 +284,16 @@ def act(config: SNMConfig, st: PolicyState, obs):
     give_up = lost > c.give_up_steps
     action = jnp.where(ok, action, jnp.where(give_up, planner.STOP, planner.LEFT)).astype(jnp.int32)
     marks = jnp.where(ok, marks, False)
+    # SocialNav-Map+'s safety layer: out of the way of where the humans walk next
+    clear = safety.clearances(pose, c.robot_forward_m, obs["humans_xy"], safety.constant_velocity(st.hist_xy, st.hist_valid),
+                              obs["humans_valid"], h.safety_steps, c.horizon)
+    ahead = agent_l + (c.robot_forward_m / res) * jnp.stack([jnp.cos(heading_map), jnp.sin(heading_map)])
+    forward_ok = safety.static_clear(win(static_map) | win(marks), ahead, h.dilation, c.max_dilation_cells)
+    action, evaded = safety.safe_action(action, clear, forward_ok, h.safe_m, h.safety)
     new = st.replace(static_map=static_map, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
                      last=action, win_origin=jnp.stack([r0, c0]))
     info = {"window_origin": jnp.stack([r0, c0]), "obstacles": obstacles, "dynamic": dyn_w,
             "field": field, "stg": stg, "goal_window": goal_w, "has_path": has_path,
             "path": planner.trace_path(field, agent_l), "pred_history": preds[0],
-            "pred_orientation": preds[1], "pred_fused": preds[2]}
+            "pred_orientation": preds[1], "pred_fused": preds[2], "evaded": evaded}
     return new, action, info

@@ -1,0 +1,72 @@
+"""SocialNav-Map+'s next-step safety layer (``sncore.safety``) on hand-built cases with known
+answers: the constant-velocity estimate, each candidate's clearance against closed-form
+distances, the static check of the forward step, and which action the layer takes."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from sncore import safety
+from sncore.actions import FORWARD, LEFT, RIGHT, STOP
+
+
+def test_constant_velocity_is_the_last_displacement_and_zero_without_two_observations():
+    hist = jnp.array([[[0.0, 0.0], [1.0, 0.0], [1.1, -0.2]],
+                      [[5.0, 5.0], [9.0, 9.0], [2.0, 3.0]],
+                      [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]])
+    valid = jnp.array([[True, True, True], [True, False, True], [True, True, False]])
+    v = np.asarray(safety.constant_velocity(hist, valid))
+    np.testing.assert_allclose(v, [[0.1, -0.2], [0.0, 0.0], [0.0, 0.0]], atol=1e-6)
+
+
+def test_clearances_against_closed_form_distances():
+    # robot at the origin facing +y, forward step 0.2 m; a human at (1, 0) walking -x at 0.1 m/step
+    pose = jnp.array([0.0, 0.0, math.pi / 2])
+    xy, v = jnp.array([[1.0, 0.0], [50.0, 50.0]]), jnp.array([[-0.1, 0.0], [0.0, 0.0]])
+    valid = jnp.array([True, False])  # the far one is not observed: never counts
+    for steps in (1.0, 3.0, 10.0):
+        got = np.asarray(safety.clearances(pose, 0.2, xy, v, valid, steps, 10))
+        ks = np.arange(1, int(steps) + 1)
+        human = np.stack([1.0 - 0.1 * ks, np.zeros_like(ks, float)], -1)
+        want_fwd = np.linalg.norm(human - [0.0, 0.2], axis=-1).min()
+        want_stay = np.linalg.norm(human, axis=-1).min()
+        np.testing.assert_allclose(got, [want_fwd, want_stay, want_stay], rtol=1e-5)
+    # no human counts: infinite clearance; 0 steps ahead: nothing counts either
+    assert np.all(np.isinf(safety.clearances(pose, 0.2, xy, v, jnp.array([False, False]), 3.0, 10)))
+    assert np.all(np.isinf(safety.clearances(pose, 0.2, xy, v, valid, 0.0, 10)))
+
+
+def test_static_clear_sees_an_obstacle_within_the_radius_only():
+    occ = np.zeros((20, 20), bool)
+    occ[10, 14] = True  # row 10, col 14
+    f = jax.jit(lambda cell, r: safety.static_clear(jnp.asarray(occ), cell, r, 6))
+    assert not bool(f(jnp.array([11.0, 10.0]), 3.0))  # 3 cells away: within 3
+    assert bool(f(jnp.array([10.0, 10.0]), 3.0))  # 4 cells away
+    assert not bool(f(jnp.array([10.0, 10.0]), 4.0))
+    assert bool(f(jnp.array([5.0, 5.0]), 0.0))
+    assert not bool(f(jnp.array([14.0, 10.0]), 0.0))  # on the obstacle
+    assert not bool(f(jnp.array([-1.0, 5.0]), 1.0)) and not bool(f(jnp.array([5.0, 25.0]), 1.0))  # off the grid
+    # near the edge the grid's outside counts as blocked
+    assert not bool(f(jnp.array([1.0, 10.0]), 2.0)) and bool(f(jnp.array([2.0, 10.0]), 2.0))
+
+
+@pytest.mark.parametrize("action,clear,fwd_ok,enabled,want", [
+    (LEFT, [0.9, 0.3, 0.3], True, True, FORWARD),   # turning in a human's path: step out of it
+    (LEFT, [0.9, 0.3, 0.3], False, True, LEFT),     # ... unless a wall is ahead
+    (LEFT, [0.9, 0.3, 0.3], True, False, LEFT),     # the layer off
+    (LEFT, [0.5, 0.7, 0.7], True, True, LEFT),      # already safe enough (0.7 >= 0.6)
+    (LEFT, [0.9, 0.6, 0.6], True, True, LEFT),      # exactly at safe_m counts as safe
+    (FORWARD, [0.2, 0.5, 0.5], True, True, LEFT),   # walking into one: stay (turn) instead
+    (FORWARD, [0.2, 0.1, 0.1], True, True, FORWARD),  # every other choice is worse: the planner's
+    (RIGHT, [0.3, 0.3, 0.3], True, True, RIGHT),    # a tie: the planner's
+    (STOP, [0.9, 0.1, 0.1], True, True, STOP),      # stop is kept
+    (FORWARD, [0.9, 0.3, 0.3], False, True, FORWARD),  # no human near: a wall ahead is the planner's business
+    (FORWARD, [0.3, 0.5, 0.5], False, True, LEFT),  # a human near and a wall ahead: stay
+])
+def test_safe_action_picks_the_most_clearance_only_when_the_planner_is_unsafe(action, clear, fwd_ok, enabled, want):
+    got, took = safety.safe_action(jnp.int32(action), jnp.array(clear, jnp.float32), jnp.bool_(fwd_ok), 0.6,
+                                   jnp.bool_(enabled))
+    assert int(got) == want and bool(took) == (want != action)

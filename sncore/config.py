@@ -147,8 +147,10 @@ class Hyper:
     v_damping: float = 0.998
     # SocialNav-Map+ (``sncore.safety``): the next-step safety layer, off in SocialNav-Map
     safety: bool = False
-    safe_m: float = 0.6  # m: the clearance to a human's constant-velocity position below which the layer acts
-    safety_steps: float = 3.0  # steps ahead it looks (at most ``PolicyConfig.horizon``)
+    # (chosen on development seed 100, 256 episodes of the default preset, among (0.8, 5), (0.9, 8),
+    # (1.0, 6), (1.0, 8), (1.2, 10): docs/design.md, "SocialNav-Map+")
+    safe_m: float = 1.0  # m: the clearance to a human's constant-velocity position below which the layer acts
+    safety_steps: float = 6.0  # steps ahead it looks (at most ``PolicyConfig.horizon``)
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""

@@ -70,3 +70,55 @@ def test_safe_action_picks_the_most_clearance_only_when_the_planner_is_unsafe(ac
     got, took = safety.safe_action(jnp.int32(action), jnp.array(clear, jnp.float32), jnp.bool_(fwd_ok), 0.6,
                                    jnp.bool_(enabled))
     assert int(got) == want and bool(took) == (want != action)
+
+
+def _plus_step(hyper, wall_ahead):
+    """Two policy steps of SocialNav-Map(+) at pose (5, 5, 0) with its goal behind it (the planner
+    turns in place) and a human 1.1 then 1.0 m to its left walking at it (0.1 m per step)."""
+    from envs.config import CameraConfig
+    from sncore import policy as snm
+    from sncore.config import PolicyConfig
+    from tests.test_policy import depth_of
+
+    cam = CameraConfig(width=24, height=18)
+    pcfg = PolicyConfig.for_camera(cam, map_cells=256, window_cells=64, max_humans=3)
+    hm = np.zeros((400, 400), np.float32)
+    if wall_ahead:
+        hm[95:106, 106:110] = 2.5  # cells x in [5.3, 5.5) m, y in [4.75, 5.3): 0.3 m ahead
+    pose = jnp.array([5.0, 5.0, 0.0])
+    cfg = snm.make_config(pcfg, hyper)
+    obs = {"depth": depth_of(hm, pose, cam), "pose": pose, "goal": jnp.array([3.0, 5.0]),
+           "blocked": jnp.bool_(False), "humans_valid": jnp.array([True, False, False]),
+           "humans_heading": jnp.full(3, -math.pi / 2), "humans_xy": jnp.zeros((3, 2))}
+    st = snm.init(cfg, obs)
+    if wall_ahead:  # closer than the camera's usable range (0.5 m): on the map as if seen on the way in
+        st = st.replace(static_map=st.static_map.at[123:134, 134:138].set(True))  # map frame: start-anchored
+    act = _jit_act()
+    for y in (6.1, 6.0):
+        st, a, info = act(cfg, st, {**obs, "humans_xy": jnp.array([[5.0, y], [0.0, 0.0], [0.0, 0.0]])})
+    return int(a), bool(info["evaded"])
+
+
+_ACT = []
+
+
+def _jit_act():
+    from sncore import policy as snm
+
+    if not _ACT:
+        _ACT.append(jax.jit(snm.act))
+    return _ACT[0]
+
+
+def test_the_layer_steps_the_robot_out_of_a_humans_way_in_the_policy():
+    from sncore.policy import variant_hyper
+
+    plus, off = variant_hyper("socialnav_map_plus"), variant_hyper("socialnav_map_plus/no_safety")
+    a_off, ev_off = _plus_step(off, wall_ahead=False)
+    assert a_off in (LEFT, RIGHT) and not ev_off  # the planner alone turns in place, in the human's way
+    a, ev = _plus_step(plus, wall_ahead=False)
+    assert a == FORWARD and ev  # the layer steps forward, out of its path
+    # with a wall 0.3 m ahead (in the robot's own frame: the map's heading is the world's here)
+    # forward is no candidate: the planner's turn stays
+    a_w, ev_w = _plus_step(plus, wall_ahead=True)
+    assert a_w in (LEFT, RIGHT) and not ev_w

@@ -1,7 +1,8 @@
 """``snmap ablation``: the full method and the five Table II variants on the same episodes.
 
-``--method`` names one or more full methods (``socialnav_map``, ``socialnav_map/released``); each
-variant is paired with its own full method on the same episodes. Writes what ``snmap evaluate``
+``--method`` names one or more full methods (``socialnav_map``, ``socialnav_map/released``, or
+``socialnav_map_plus``, whose variants switch off its additions one at a time); each variant is
+paired with its own full method on the same episodes. Writes what ``snmap evaluate``
 writes, then replaces ``table.md`` / ``table.tex`` with Table II in the paper's layout (ours beside
 the paper's values, each variant's paired Final difference, its verdict: ``experiments.table2``),
 adds the report to ``results.json`` (key ``table2``) and draws ``table2.png`` (the paired
@@ -16,7 +17,8 @@ import pathlib
 from experiments.table2 import PAPER, ROWS
 
 FULL = "socialnav_map"
-FULL_METHODS = ("socialnav_map", "socialnav_map/released")  # the methods whose Table II variants exist
+# the methods whose variants exist: Table II's for the paper's method, SocialNav-Map+'s own switches
+FULL_METHODS = ("socialnav_map", "socialnav_map/released", "socialnav_map_plus")
 VARIANTS = [f"{FULL}/{r}" for r in ROWS]
 # the paper's Table II (Final x100), by row
 PAPER_ROW_FINAL = {row: v[-1] for row, v in PAPER.items()}
@@ -24,7 +26,12 @@ PAPER_FINAL = {(f"{FULL}/{r}" if r else FULL): v for r, v in PAPER_ROW_FINAL.ite
 
 
 def methods_of(full: str):
-    """A full method and its five Table II variants."""
+    """A full method and its variants: the five Table II rows, or SocialNav-Map+'s switches
+    (``sncore.policy.PLUS_ABLATIONS``: each addition off in turn)."""
+    if full == "socialnav_map_plus":
+        from sncore.policy import PLUS_ABLATIONS
+
+        return [full] + [f"{full}/{r}" for r in PLUS_ABLATIONS]
     return [full] + [f"{full}/{r}" for r in ROWS]
 
 
@@ -101,14 +108,19 @@ def run(args) -> int:
                                  pathlib.Path(args.out) / "points", fingerprint(env, args.mechanism, hyper))
     if is_main():
         out = pathlib.Path(args.out)
-        rep = table2.report((out / "episodes.csv").read_text(), fulls, mech)
-        doc["table2"] = rep
+        rep = table2.report((out / "episodes.csv").read_text(), fulls, mech)  # Table II's full methods only
+        if rep:
+            doc["table2"] = rep
+        if mech and not rep:  # (Table II carries it in its rows)
+            doc["mechanism"] = mech
         write_json(out / "results.json", doc)
-        write_text(out / "table.md", table2.markdown(rep))
-        write_text(out / "table.tex", table2.latex(rep))
-        table2.figure(rep, out / "table2.png")
+        if rep:  # (SocialNav-Map+ alone: evaluate's tables, paired with it, are the report)
+            write_text(out / "table.md", table2.markdown(rep))
+            write_text(out / "table.tex", table2.latex(rep))
+            table2.figure(rep, out / "table2.png")
         bar_chart({**doc, "methods": {m: doc["methods"][m] for m in methods_of(fulls[0])}}, out / "ablation.png")
-        print("\n" + table2.markdown(rep))
+        if rep:
+            print("\n" + table2.markdown(rep))
     return 0
 
 
@@ -117,7 +129,7 @@ def add_parser(sub):
 
     p = sub.add_parser("ablation", help="the full method and the Table II variants on the same episodes",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--method", default=FULL, help="comma-separated full methods whose Table II variants run: "
+    p.add_argument("--method", default=FULL, help="comma-separated full methods whose variants run (Table II's, or SocialNav-Map+'s switches): "
                    f"{', '.join(FULL_METHODS)}")
     p.add_argument("--out", default="runs/ablation", help="output folder")
     p.add_argument("--mechanism", type=int, default=0, metavar="N",

@@ -101,6 +101,33 @@ def test_ablation_command_writes_table2_from_the_csv(tmp_path, monkeypatch):
         ablation.run(build_parser().parse_args(["ablation", "--method", "astar", "--out", str(tmp_path)]))
 
 
+def test_ablation_of_socialnav_map_plus_runs_its_switches_and_keeps_evaluates_tables(tmp_path, monkeypatch):
+    """``snmap ablation --method socialnav_map_plus``: the full method and one variant per addition
+    switched off, paired with it; no Table II (its rows are not the paper's), evaluate's tables kept."""
+    from experiments import ablation, evaluate
+    from experiments.cli import build_parser
+
+    want = ["socialnav_map_plus", "socialnav_map_plus/no_safety", "socialnav_map_plus/no_velocity"]
+    assert ablation.methods_of("socialnav_map_plus") == want
+
+    def fake_run_evaluation(args, methods, label=""):
+        assert methods == want and args.paired_with == "socialnav_map_plus"
+        (tmp_path / "episodes.csv").write_text(_csv({m: (lambda rng, s, e: 0.5) for m in methods}, n=4, seeds=(0,)))
+        (tmp_path / "table.md").write_text("evaluate's table")
+        summ = {"mean": 0.5, "boot95": [0.4, 0.6]}
+        return {"episodes": 4, "seeds": [0], "preset": "socialnav_map",
+                "methods": {m: {k: summ for k in COLS} for m in methods}}
+
+    monkeypatch.setattr(evaluate, "run_evaluation", fake_run_evaluation)
+    args = build_parser().parse_args(["ablation", "--method", "socialnav_map_plus", "--episodes", "4",
+                                      "--out", str(tmp_path)])
+    assert ablation.run(args) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert "table2" not in doc and set(doc["methods"]) == set(want)
+    assert (tmp_path / "table.md").read_text() == "evaluate's table" and not (tmp_path / "table2.png").exists()
+    assert (tmp_path / "ablation.png").stat().st_size > 1000
+
+
 def test_rows_that_do_not_reproduce_get_their_mechanism_line():
     """A measured share of differing steps is attached to its row, and the markdown writes one
     line for each row whose verdict is not 'reproduces' (with its share), none for the others."""

@@ -150,7 +150,7 @@ class Hyper:
     # (chosen on development seed 100, 256 episodes of the default preset, among (0.8, 5), (0.9, 8),
     # (1.0, 6), (1.0, 8), (1.2, 10): docs/design.md, "SocialNav-Map+")
     safe_m: float = 1.0  # m: the clearance to a human's constant-velocity position below which the layer acts
-    safety_steps: float = 6.0  # steps ahead it looks (at most ``PolicyConfig.horizon``)
+    safety_steps: float = 6.0  # steps ahead it looks (``PolicyConfig.horizon`` at most: more count as the horizon)
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""
@@ -170,7 +170,7 @@ class Hyper:
         _check("v_scale", float(self.v_scale), 0.0, 3.0)
         _check("v_damping", float(self.v_damping), 0.0, 1.0)
         _check("safe_m", float(self.safe_m), 0.0, 5.0)
-        _check("safety_steps", float(self.safety_steps), 0.0, cfg.horizon)
+        _check("safety_steps", float(self.safety_steps), 0.0, 100.0)  # (beyond the horizon: the horizon)
         return self
 
 

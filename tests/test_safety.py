@@ -122,3 +122,15 @@ def test_the_layer_steps_the_robot_out_of_a_humans_way_in_the_policy():
     # forward is no candidate: the planner's turn stays
     a_w, ev_w = _plus_step(plus, wall_ahead=True)
     assert a_w in (LEFT, RIGHT) and not ev_w
+
+
+def test_the_layers_settings_are_range_checked_by_name():
+    from sncore.config import Hyper, PolicyConfig, parse_set
+
+    cfg = PolicyConfig(horizon=4)
+    Hyper().validate(cfg)  # the defaults hold for any horizon (steps beyond it count as the horizon)
+    for bad, name in [(Hyper(safe_m=-0.1), "safe_m"), (Hyper(safe_m=5.5), "safe_m"),
+                      (Hyper(safety_steps=-1.0), "safety_steps"), (Hyper(safety_steps=101.0), "safety_steps")]:
+        with pytest.raises(ValueError, match=name):
+            bad.validate(cfg)
+    assert parse_set(["safety=true", "safe_m=0.8"]).safe_m == 0.8

@@ -26,7 +26,8 @@ __all__ = ["constant_velocity", "clearances", "safe_action", "static_clear"]
 
 def constant_velocity(hist_xy, hist_valid):
     """Per human the last observed displacement per step (m): [N, 2]; 0 without two consecutive
-    observations. hist_xy [N, n, 2], hist_valid bool[N, n], oldest first."""
+    observations. hist_xy [N, n, 2], hist_valid bool[N, n], oldest first. (The velocity
+    ``prediction.velocity_prediction`` extrapolates at lag decay 0, which the layer needs by itself.)"""
     ok = hist_valid[:, -1] & hist_valid[:, -2]
     return jnp.where(ok[:, None], hist_xy[:, -1] - hist_xy[:, -2], 0.0)
 

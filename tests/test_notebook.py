@@ -35,36 +35,26 @@ def test_explore_notebook_runs(monkeypatch):
 PAPER_NB = NB.parent / "paper_figures.ipynb"
 
 
-def _run_cells(path, env):
+def _run_cells(path):
     """Each code cell's printed text, the namespace and the figures drawn (the notebook's code, as
     notebooks/execute.py runs it)."""
     import contextlib
     import io
-    import os
 
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    old = {k: os.environ.get(k) for k in env}
-    os.environ.update(env)
-    try:
-        ns, printed, figs = {"__name__": "__notebook__"}, [], 0
-        for i, c in enumerate(c for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "code"):
-            buf = io.StringIO()
-            with contextlib.redirect_stdout(buf):
-                exec(compile("".join(c["source"]), f"{path.name}[cell {i}]", "exec"), ns)
-            printed.append(buf.getvalue())
-            figs += len(plt.get_fignums())
-            plt.close("all")
-        return ns, printed, figs
-    finally:
-        for k, v in old.items():
-            if v is None:
-                os.environ.pop(k, None)
-            else:
-                os.environ[k] = v
+    ns, printed, figs = {"__name__": "__notebook__"}, [], 0
+    for i, c in enumerate(c for c in json.loads(path.read_text())["cells"] if c["cell_type"] == "code"):
+        buf = io.StringIO()
+        with contextlib.redirect_stdout(buf):
+            exec(compile("".join(c["source"]), f"{path.name}[cell {i}]", "exec"), ns)
+        printed.append(buf.getvalue())
+        figs += len(plt.get_fignums())
+        plt.close("all")
+    return ns, printed, figs
 
 
 def test_paper_figures_notebook_recomputes_table2_from_the_episodes_and_ships_its_outputs(monkeypatch):
@@ -75,7 +65,7 @@ def test_paper_figures_notebook_recomputes_table2_from_the_episodes_and_ships_it
     root = NB.parents[1]
     monkeypatch.chdir(root)  # the notebook's default: docs/results from the project root
     monkeypatch.delenv("SNMAP_RESULTS", raising=False)
-    ns, printed, figs = _run_cells(PAPER_NB, {})
+    ns, printed, figs = _run_cells(PAPER_NB)
     # the shipped outputs are what the notebook prints on the shipped results (not stale)
     stored = ["".join("".join(o["text"]) for o in c["outputs"] if o.get("name") == "stdout")
               for c in json.loads(PAPER_NB.read_text())["cells"] if c["cell_type"] == "code"]
@@ -106,7 +96,8 @@ def test_paper_figures_notebook_recomputes_table2_from_the_episodes_and_ships_it
             assert r["rows"][row]["verdict"] == want
 
 
-def test_paper_figures_notebook_says_what_is_missing(tmp_path):
-    ns, printed, figs = _run_cells(PAPER_NB, {"SNMAP_RESULTS": str(tmp_path)})
+def test_paper_figures_notebook_says_what_is_missing(tmp_path, monkeypatch):
+    monkeypatch.setenv("SNMAP_RESULTS", str(tmp_path))
+    ns, printed, figs = _run_cells(PAPER_NB)
     assert ns["rep"] == {} and ns["rows"] == [] and figs == 0
     assert "not run yet: snmap ablation" in printed[1] and "not run yet: snmap sweep" in printed[3]

@@ -93,21 +93,10 @@ def _plus_step(hyper, wall_ahead):
     st = snm.init(cfg, obs)
     if wall_ahead:  # closer than the camera's usable range (0.5 m): on the map as if seen on the way in
         st = st.replace(static_map=st.static_map.at[123:134, 134:138].set(True))  # map frame: start-anchored
-    act = _jit_act()
+    act = jax.jit(snm.act)  # (jax caches its trace per function: both calls share one program)
     for y in (6.1, 6.0):
         st, a, info = act(cfg, st, {**obs, "humans_xy": jnp.array([[5.0, y], [0.0, 0.0], [0.0, 0.0]])})
     return int(a), bool(info["evaded"])
-
-
-_ACT = []
-
-
-def _jit_act():
-    from sncore import policy as snm
-
-    if not _ACT:
-        _ACT.append(jax.jit(snm.act))
-    return _ACT[0]
 
 
 def test_the_layer_steps_the_robot_out_of_a_humans_way_in_the_policy():

@@ -46,7 +46,7 @@ ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0), (None, "observe", "or
 
 # Method fields added with SocialNav-Map+'s safety layer: left out of a method's digest while
 # the layer is off (they cannot change its results), so that committed points keep their names.
-SAFETY_FIELDS = ("safety", "safe_m", "safety_steps")
+SAFETY_FIELDS = ("safety", "safe_m", "safety_steps", "safe_min_speed", "safe_window")
 
 
 def fingerprint(env, episodes: int, hyper=None) -> str:

@@ -151,6 +151,17 @@ class Hyper:
     # (1.0, 6), (1.0, 8), (1.2, 10): docs/design.md, "SocialNav-Map+")
     safe_m: float = 1.0  # m: the clearance to a human's constant-velocity position below which the layer acts
     safety_steps: float = 6.0  # steps ahead it looks (``PolicyConfig.horizon`` at most: more count as the horizon)
+    # m/step: a human observed moving slower is standing and left to the planner (whose map holds
+    # it as an obstacle). 0 (the default): every human is judged, so the robot waits while one
+    # stands within safe_m of its next step, till the time limit beside one at its last waypoint;
+    # 0.02 (a third of the slowest walker of any preset) ends those waits but gave back most of
+    # the collisions avoided (development seeds: docs/design.md, "SocialNav-Map+")
+    safe_min_speed: float = 0.0
+    # steps the layer's velocity is averaged over (``safety.constant_velocity``; at most
+    # ``PolicyConfig.history`` - 1); an even window reads a human stepping back and forth in place
+    # (held between others: 0.07 m each way, seen on the default preset) as standing. 1: the last
+    # displacement, as the constant-velocity predictor
+    safe_window: float = 1.0
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""
@@ -171,6 +182,8 @@ class Hyper:
         _check("v_damping", float(self.v_damping), 0.0, 1.0)
         _check("safe_m", float(self.safe_m), 0.0, 5.0)
         _check("safety_steps", float(self.safety_steps), 0.0, 100.0)  # (beyond the horizon: the horizon)
+        _check("safe_min_speed", float(self.safe_min_speed), 0.0, 1.0)
+        _check("safe_window", float(self.safe_window), 1.0, cfg.history - 1)
         return self
 
 

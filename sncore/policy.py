@@ -284,14 +284,18 @@ def act(config: SNMConfig, st: PolicyState, obs):
     give_up = lost > c.give_up_steps
     action = jnp.where(ok, action, jnp.where(give_up, planner.STOP, planner.LEFT)).astype(jnp.int32)
     marks = jnp.where(ok, marks, False)
-    # SocialNav-Map+'s safety layer: out of the way of where the humans walk next
-    clear = safety.clearances(pose, c.robot_forward_m, obs["humans_xy"], safety.constant_velocity(st.hist_xy, st.hist_valid),
-                              obs["humans_valid"], h.safety_steps, c.horizon)
+    # SocialNav-Map+'s safety layer: out of the way of where the humans walk next. The no-dithering
+    # rule above reads the planner's own last action: a turn the layer forced must not make the
+    # planner's turn back count as a flip (that kept the robot turning a full circle).
+    planned = action
+    vel = safety.constant_velocity(st.hist_xy, st.hist_valid, h.safe_window)
+    clear = safety.clearances(pose, c.robot_forward_m, obs["humans_xy"], vel,
+                              safety.walking(obs["humans_valid"], vel, h.safe_min_speed), h.safety_steps, c.horizon)
     ahead = agent_l + (c.robot_forward_m / res) * jnp.stack([jnp.cos(heading_map), jnp.sin(heading_map)])
     forward_ok = safety.static_clear(win(static_map) | win(marks), ahead, h.dilation, c.max_dilation_cells)
     action, evaded = safety.safe_action(action, clear, forward_ok, h.safe_m, h.safety)
     new = st.replace(static_map=static_map, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
-                     last=action, win_origin=jnp.stack([r0, c0]))
+                     last=planned, win_origin=jnp.stack([r0, c0]))
     info = {"window_origin": jnp.stack([r0, c0]), "obstacles": obstacles, "dynamic": dyn_w,
             "field": field, "stg": stg, "goal_window": goal_w, "has_path": has_path,
             "path": planner.trace_path(field, agent_l), "pred_history": preds[0],

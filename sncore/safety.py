@@ -4,9 +4,11 @@ The planner treats predicted footprints as obstacles for the path, but the robot
 place or step forward, and a human who walks into a robot turning in place in its path is a
 collision the path never shows. Here each candidate action (forward, left, right) puts the robot
 somewhere for the next steps (forward: one step ahead, then staying; a turn: where it is); each
-observed human walks on at its observed velocity (the constant-velocity model: its last observed
-displacement per step; a human seen only once is taken as standing). When the planner's action
-comes closer than ``safe_m`` to a human within ``steps`` steps, the action with the most clearance
+observed human walks on at its observed velocity (the constant-velocity model: its mean observed
+displacement per step over the last few steps). A human observed slower than a minimum speed
+can be left to the planner (``walking``; by default every human is judged). When the planner's
+action comes
+closer than ``safe_m`` to a walking human within ``steps`` steps, the action with the most clearance
 is taken instead (the planner's on a tie). A forward step into a static obstacle is not a
 candidate (but the planner's own forward step is judged by the humans alone: the layer never acts
 where no human is near). Stop is never overridden (it ends the episode at the goal).
@@ -21,15 +23,31 @@ import jax.numpy as jnp
 
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 
-__all__ = ["constant_velocity", "clearances", "safe_action", "static_clear"]
+__all__ = ["constant_velocity", "clearances", "safe_action", "static_clear", "walking"]
 
 
-def constant_velocity(hist_xy, hist_valid):
-    """Per human the last observed displacement per step (m): [N, 2]; 0 without two consecutive
-    observations. hist_xy [N, n, 2], hist_valid bool[N, n], oldest first. (The velocity
-    ``prediction.velocity_prediction`` extrapolates at lag decay 0, which the layer needs by itself.)"""
-    ok = hist_valid[:, -1] & hist_valid[:, -2]
-    return jnp.where(ok[:, None], hist_xy[:, -1] - hist_xy[:, -2], 0.0)
+def constant_velocity(hist_xy, hist_valid, window=1):
+    """Per human the mean observed displacement per step (m) over the last ``window`` steps
+    (traced, 1 .. n - 1): [N, 2]. Over one step when the observation ``window`` steps back is
+    missing, 0 without two consecutive observations. hist_xy [N, n, 2], hist_valid bool[N, n],
+    oldest first. Over an even window a human stepping back and forth (held between two others)
+    reads as standing, not as walking at its step; a walker at a constant velocity reads the same
+    over any window. (At window 1: the velocity ``prediction.velocity_prediction`` extrapolates at
+    lag decay 0.)"""
+    n = hist_xy.shape[1]
+    w = jnp.clip(jnp.asarray(window).astype(jnp.int32), 1, n - 1)
+    back = jnp.take(hist_xy, n - 1 - w, axis=1)
+    long_ok = hist_valid[:, -1] & jnp.take(hist_valid, n - 1 - w, axis=1)
+    one_ok = hist_valid[:, -1] & hist_valid[:, -2]
+    v_long = (hist_xy[:, -1] - back) / w.astype(jnp.float32)
+    return jnp.where(long_ok[:, None], v_long, jnp.where(one_ok[:, None], hist_xy[:, -1] - hist_xy[:, -2], 0.0))
+
+
+def walking(valid, velocity, min_speed):
+    """The humans the layer judges: valid (bool[N]) and observed moving at ``min_speed`` m/step or
+    more (velocity [N, 2] from ``constant_velocity``; min_speed 0: every valid human). One left
+    out is the planner's: its map holds it as an obstacle."""
+    return valid & (jnp.sum(velocity * velocity, axis=-1) >= min_speed * min_speed)
 
 
 def clearances(pose, forward_m, humans_xy, humans_v, valid, steps, horizon: int):

@@ -2,6 +2,7 @@
 answers: the constant-velocity estimate, each candidate's clearance against closed-form
 distances, the static check of the forward step, and which action the layer takes."""
 
+import dataclasses
 import math
 
 import jax
@@ -20,6 +21,34 @@ def test_constant_velocity_is_the_last_displacement_and_zero_without_two_observa
     valid = jnp.array([[True, True, True], [True, False, True], [True, True, False]])
     v = np.asarray(safety.constant_velocity(hist, valid))
     np.testing.assert_allclose(v, [[0.1, -0.2], [0.0, 0.0], [0.0, 0.0]], atol=1e-6)
+
+
+def test_the_layers_velocity_is_the_mean_over_its_window_and_falls_back_to_one_step():
+    t = np.arange(6, dtype=np.float32)
+    walker = np.stack([0.1 * t, -0.05 * t], -1)  # constant velocity (0.1, -0.05) m/step
+    rocker = np.stack([np.zeros(6), 0.07 * (t % 2)], -1)  # back and forth 0.07 m each step
+    late = np.stack([0.2 * t, np.zeros(6)], -1)  # seen for the last two steps only
+    hist = jnp.asarray(np.stack([walker, rocker, late]), jnp.float32)
+    valid = jnp.array([[True] * 6, [True] * 6, [False] * 4 + [True] * 2])
+    for w in (1, 2, 4, 5):
+        v = np.asarray(safety.constant_velocity(hist, valid, w))
+        np.testing.assert_allclose(v[0], [0.1, -0.05], atol=1e-6)  # any window
+        np.testing.assert_allclose(v[2], [0.2, 0.0], atol=1e-6)  # too short for the window: one step
+    # the rocker: its last step over one step (t 4 -> 5: +0.07), nothing over an even window
+    np.testing.assert_allclose(np.asarray(safety.constant_velocity(hist, valid, 1))[1], [0.0, 0.07], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(safety.constant_velocity(hist, valid, 4))[1], [0.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(np.asarray(safety.constant_velocity(hist, valid, 5))[1], [0.0, 0.07 / 5], atol=1e-6)
+    # a window longer than the history is clipped to it (n - 1 = 5 steps)
+    np.testing.assert_allclose(np.asarray(safety.constant_velocity(hist, valid, 50)),
+                               np.asarray(safety.constant_velocity(hist, valid, 5)), atol=1e-7)
+
+
+def test_walking_humans_are_the_valid_ones_at_or_above_the_speed():
+    v = jnp.array([[0.02, 0.0], [0.0, -0.0199], [0.012, 0.016], [0.5, 0.5], [0.0, 0.0]])
+    valid = jnp.array([True, True, True, False, True])
+    got = np.asarray(safety.walking(valid, v, 0.02))
+    np.testing.assert_array_equal(got, [True, False, True, False, False])  # |(0.012, 0.016)| = 0.02
+    np.testing.assert_array_equal(np.asarray(safety.walking(valid, v, 0.0)), [True, True, True, False, True])
 
 
 def test_clearances_against_closed_form_distances():
@@ -72,9 +101,11 @@ def test_safe_action_picks_the_most_clearance_only_when_the_planner_is_unsafe(ac
     assert int(got) == want and bool(took) == (want != action)
 
 
-def _plus_step(hyper, wall_ahead):
-    """Two policy steps of SocialNav-Map(+) at pose (5, 5, 0) with its goal behind it (the planner
-    turns in place) and a human 1.1 then 1.0 m to its left walking at it (0.1 m per step)."""
+def _plus_step(hyper, wall_ahead, ys=(6.1, 6.0)):
+    """Policy steps of SocialNav-Map(+) at pose (5, 5, 0) with its goal behind it (the planner
+    turns in place) and a human to its left at (5, y) for y in ``ys`` (by default 1.1 then 1.0 m
+    away, walking at it at 0.1 m per step). Returns the last step's action, whether the layer
+    acted, and the action the state keeps as its last."""
     from envs.config import CameraConfig
     from sncore import policy as snm
     from sncore.config import PolicyConfig
@@ -94,23 +125,36 @@ def _plus_step(hyper, wall_ahead):
     if wall_ahead:  # closer than the camera's usable range (0.5 m): on the map as if seen on the way in
         st = st.replace(static_map=st.static_map.at[123:134, 134:138].set(True))  # map frame: start-anchored
     act = jax.jit(snm.act)  # (jax caches its trace per function: both calls share one program)
-    for y in (6.1, 6.0):
+    for y in ys:
         st, a, info = act(cfg, st, {**obs, "humans_xy": jnp.array([[5.0, y], [0.0, 0.0], [0.0, 0.0]])})
-    return int(a), bool(info["evaded"])
+    return int(a), bool(info["evaded"]), int(st.last)
 
 
 def test_the_layer_steps_the_robot_out_of_a_humans_way_in_the_policy():
     from sncore.policy import variant_hyper
 
     plus, off = variant_hyper("socialnav_map_plus"), variant_hyper("socialnav_map_plus/no_safety")
-    a_off, ev_off = _plus_step(off, wall_ahead=False)
+    a_off, ev_off, _ = _plus_step(off, wall_ahead=False)
     assert a_off in (LEFT, RIGHT) and not ev_off  # the planner alone turns in place, in the human's way
-    a, ev = _plus_step(plus, wall_ahead=False)
+    a, ev, last = _plus_step(plus, wall_ahead=False)
     assert a == FORWARD and ev  # the layer steps forward, out of its path
+    # the no-dithering rule reads the planner's own last action, not the layer's (else the
+    # planner's next turn back would count as a flip and keep the robot turning a full circle)
+    assert last == a_off
     # with a wall 0.3 m ahead (in the robot's own frame: the map's heading is the world's here)
     # forward is no candidate: the planner's turn stays
-    a_w, ev_w = _plus_step(plus, wall_ahead=True)
+    a_w, ev_w, _ = _plus_step(plus, wall_ahead=True)
     assert a_w in (LEFT, RIGHT) and not ev_w
+    # a human standing 0.9 m away: by default judged like any other (forward keeps more clearance)
+    assert _plus_step(plus, wall_ahead=False, ys=(5.9,) * 5)[:2] == (FORWARD, True)
+    # with a walking speed and an even window, a human walking at it for five steps is judged on
+    # its velocity over the window; one standing 0.9 m away, or stepping back and forth 0.07 m,
+    # is left to the planner (its map holds it)
+    walk = dataclasses.replace(plus, safe_min_speed=0.02, safe_window=4.0)
+    assert _plus_step(walk, wall_ahead=False, ys=(6.4, 6.3, 6.2, 6.1, 6.0))[:2] == (FORWARD, True)
+    for ys in [(5.9,) * 5, (5.9, 5.97, 5.9, 5.97, 5.9)]:
+        a_s, ev_s, _ = _plus_step(walk, wall_ahead=False, ys=ys)
+        assert a_s in (LEFT, RIGHT) and not ev_s, ys
 
 
 def test_the_layers_settings_are_range_checked_by_name():
@@ -119,7 +163,9 @@ def test_the_layers_settings_are_range_checked_by_name():
     cfg = PolicyConfig(horizon=4)
     Hyper().validate(cfg)  # the defaults hold for any horizon (steps beyond it count as the horizon)
     for bad, name in [(Hyper(safe_m=-0.1), "safe_m"), (Hyper(safe_m=5.5), "safe_m"),
-                      (Hyper(safety_steps=-1.0), "safety_steps"), (Hyper(safety_steps=101.0), "safety_steps")]:
+                      (Hyper(safety_steps=-1.0), "safety_steps"), (Hyper(safety_steps=101.0), "safety_steps"),
+                      (Hyper(safe_min_speed=-0.01), "safe_min_speed"), (Hyper(safe_min_speed=1.5), "safe_min_speed"),
+                      (Hyper(safe_window=0.0), "safe_window"), (Hyper(safe_window=10.0), "safe_window")]:
         with pytest.raises(ValueError, match=name):
             bad.validate(cfg)
     assert parse_set(["safety=true", "safe_m=0.8"]).safe_m == 0.8

@@ -153,13 +153,13 @@ class Hyper:
     safety_steps: float = 6.0  # steps ahead it looks (``PolicyConfig.horizon`` at most: more count as the horizon)
     # m/step: a human observed moving slower is standing and left to the planner (whose map holds
     # it as an obstacle). 0 (the default): every human is judged, so the robot waits while one
-    # stands within safe_m of its next step, till the time limit beside one at its last waypoint;
+    # stands within safe_m of its next step, till the time limit beside one who never moves on;
     # 0.02 (a third of the slowest walker of any preset) ends those waits but gave back most of
     # the collisions avoided (development seeds: docs/design.md, "SocialNav-Map+")
     safe_min_speed: float = 0.0
     # steps the layer's velocity is averaged over (``safety.constant_velocity``; at most
     # ``PolicyConfig.history`` - 1); an even window reads a human stepping back and forth in place
-    # (held between others: 0.07 m each way, seen on the default preset) as standing. 1: the last
+    # (0.07 m each way, its heading fixed: seen on the default preset) as standing. 1: the last
     # displacement, as the constant-velocity predictor
     safe_window: float = 1.0
 

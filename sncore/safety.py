@@ -30,9 +30,9 @@ def constant_velocity(hist_xy, hist_valid, window=1):
     """Per human the mean observed displacement per step (m) over the last ``window`` steps
     (traced, 1 .. n - 1): [N, 2]. Over one step when the observation ``window`` steps back is
     missing, 0 without two consecutive observations. hist_xy [N, n, 2], hist_valid bool[N, n],
-    oldest first. Over an even window a human stepping back and forth (held between two others)
-    reads as standing, not as walking at its step; a walker at a constant velocity reads the same
-    over any window. (At window 1: the velocity ``prediction.velocity_prediction`` extrapolates at
+    oldest first. Over an even window a human stepping back and forth in place reads as
+    standing, not as walking at its step; a walker at a constant velocity reads the same over any
+    window. (At window 1: the velocity ``prediction.velocity_prediction`` extrapolates at
     lag decay 0.)"""
     n = hist_xy.shape[1]
     w = jnp.clip(jnp.asarray(window).astype(jnp.int32), 1, n - 1)

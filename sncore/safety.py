@@ -7,9 +7,8 @@ somewhere for the next steps (forward: one step ahead, then staying; a turn: whe
 observed human walks on at its observed velocity (the constant-velocity model: its mean observed
 displacement per step over the last few steps). A human observed slower than a minimum speed
 can be left to the planner (``walking``; by default every human is judged). When the planner's
-action comes
-closer than ``safe_m`` to a walking human within ``steps`` steps, the action with the most clearance
-is taken instead (the planner's on a tie). A forward step into a static obstacle is not a
+action comes closer than ``safe_m`` to a judged human within ``steps`` steps, the action with the
+most clearance is taken instead (the planner's on a tie). A forward step into a static obstacle is not a
 candidate (but the planner's own forward step is judged by the humans alone: the layer never acts
 where no human is near). Stop is never overridden (it ends the episode at the goal).
 

@@ -159,7 +159,7 @@ class Hyper:
     safe_min_speed: float = 0.0
     # steps the layer's velocity is averaged over (``safety.constant_velocity``; at most
     # ``PolicyConfig.history`` - 1); an even window reads a human stepping back and forth in place
-    # (0.07 m each way, its heading fixed: seen on the default preset) as standing. 1: the last
+    # (0.07 m each way: two humans head-on in the released avoidance's deadlock) as standing. 1: the last
     # displacement, as the constant-velocity predictor
     safe_window: float = 1.0
 

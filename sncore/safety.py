@@ -5,7 +5,7 @@ place or step forward, and a human who walks into a robot turning in place in it
 collision the path never shows. Here each candidate action (forward, left, right) puts the robot
 somewhere for the next steps (forward: one step ahead, then staying; a turn: where it is); each
 observed human walks on at its observed velocity (the constant-velocity model: its mean observed
-displacement per step over the last few steps). A human observed slower than a minimum speed
+displacement per step over its last ``window`` steps, by default the last one). A human observed slower than a minimum speed
 can be left to the planner (``walking``; by default every human is judged). When the planner's
 action comes closer than ``safe_m`` to a judged human within ``steps`` steps, the action with the
 most clearance is taken instead (the planner's on a tie). A forward step into a static obstacle is not a

@@ -174,6 +174,25 @@ def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, caps
     assert rows3 == rows2
     best = json.loads((out / "best.json").read_text())
     assert best["paper_point"] == [0.25, 0.5] and (out / "final_heatmap.png").exists()
+    # a sweep.json written before the safety layer's fields existed still matches while it is off;
+    # a changed method field does not
+    cfg = json.loads((out / "sweep.json").read_text())
+    cfg["hyperparameters"].update(safe_m=1.0, safety_steps=6.0)
+    for k in ("safe_min_speed", "safe_window"):
+        cfg["hyperparameters"].pop(k, None)
+    (out / "sweep.json").write_text(json.dumps(cfg))
+    capsys.readouterr()
+    stamps = [f.stat().st_mtime_ns for f in (kept, lost)]
+    assert main(argv) == 0 and "best Final" in capsys.readouterr().out
+    assert [f.stat().st_mtime_ns for f in (kept, lost)] == stamps  # nothing ran again
+    cfg["hyperparameters"]["w_base"] = 0.2
+    (out / "sweep.json").write_text(json.dumps(cfg))
+    assert main(argv) == 2 and "different hyperparameters" in capsys.readouterr().err
+    cfg["hyperparameters"].update(w_base=0.1, safety=True)
+    (out / "sweep.json").write_text(json.dumps(cfg))
+    assert main(argv) == 2 and "different hyperparameters" in capsys.readouterr().err
+    cfg["hyperparameters"]["safety"] = False
+    (out / "sweep.json").write_text(json.dumps(cfg))
     assert main(argv[:-4] + ["--seed", "3", "--out", str(out)]) == 2
     assert "different seeds" in capsys.readouterr().err
 

@@ -58,3 +58,18 @@ def test_aggregate_against_numpy_and_drops_only_non_finite_values():
     np.testing.assert_allclose(agg["v"]["ci95"], [mean - half, mean + half], rtol=1e-12)
     assert agg["one"] == {"mean": pytest.approx(0.3), "std": 0.0, "ci95": [pytest.approx(0.3), pytest.approx(0.3)]}
     assert math.isnan(agg["none"]["mean"]) and agg["none"]["std"] == 0.0
+
+
+def test_disturbance_measures_pass_through_only_when_given():
+    """The reactive crowds' disturbance (m) is reported as given, per episode, and absent for
+    humans that ignore the robot (no column of zeros that a table would average)."""
+    base = dict(success=np.array([1, 0]), collided=np.array([0, 1]), geodesic_m=np.array([4.0, 3.0]),
+                path_m=np.array([4.0, 1.0]), steps=np.array([20, 5]), psc_steps=np.array([10, 0]),
+                has_humans=np.array([True, True]), min_human_m=np.array([0.8, 0.4]), bumps=np.array([0, 1]))
+    plain = episode_metrics(**base)
+    assert "H_dev_m" not in plain and "H_extra_m" not in plain
+    m = episode_metrics(**base, human_deviation_m=np.array([0.25, 1.5]), human_extra_path_m=np.array([0.0, 2.75]))
+    np.testing.assert_array_equal(m["H_dev_m"], np.array([0.25, 1.5], np.float32))
+    np.testing.assert_array_equal(m["H_extra_m"], np.array([0.0, 2.75], np.float32))
+    assert m["H_dev_m"].dtype == np.float32 and m["H_extra_m"].dtype == np.float32
+    np.testing.assert_array_equal(m["Final"], plain["Final"])  # the benchmark's metrics unchanged

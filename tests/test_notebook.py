@@ -101,3 +101,33 @@ def test_paper_figures_notebook_says_what_is_missing(tmp_path, monkeypatch):
     ns, printed, figs = _run_cells(PAPER_NB)
     assert ns["rep"] == {} and ns["rows"] == [] and figs == 0
     assert "not run yet: snmap ablation" in printed[1] and "not run yet: snmap sweep" in printed[3]
+
+
+def test_figure4_sweep_rows_recompute_from_the_points():
+    """The shipped Figure 4 (docs/results/figure4): every row of sweep.csv is the mean of its
+    point's per-episode results (same episodes at every point), and when the grid is complete it
+    is the paper's 9 x 11 grid on at least 256 episodes a point; best.json names the best row."""
+    import csv
+    import itertools
+
+    import numpy as np
+    import pytest
+
+    f4 = NB.parents[1] / "docs" / "results" / "figure4"
+    if not (f4 / "sweep.csv").exists():  # (the grid is shipped only when complete)
+        return
+    rows = list(csv.DictReader((f4 / "sweep.csv").open()))
+    grid = {(round(float(r["r_human"]), 4), round(float(r["alpha"]), 4)) for r in rows}
+    want = {(round(0.10 + 0.05 * i, 4), round(0.1 * j, 4)) for i, j in itertools.product(range(9), range(11))}
+    assert len(rows) == len(grid) == 99 and grid == want
+    n = None
+    for r in rows:
+        with np.load(f4 / "points" / f"r{float(r['r_human']):.4f}_a{float(r['alpha']):.4f}.npz") as z:
+            assert float(z["r_human"]) == float(r["r_human"]) and float(z["alpha"]) == float(r["alpha"])
+            n = n or len(z["Final"])
+            assert len(z["Final"]) == n >= 256
+            for k in ("SR", "H_Coll", "Final"):
+                assert float(r[k]) == float(f"{float(np.mean(z[k], dtype=np.float64)):.6g}"), k
+    best = json.loads((f4 / "best.json").read_text())
+    top = max(rows, key=lambda r: float(r["Final"]))
+    assert best["best_metrics"]["Final"] == pytest.approx(float(top["Final"]), abs=1e-6)

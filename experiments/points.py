@@ -49,6 +49,16 @@ ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0), (None, "observe", "or
 SAFETY_FIELDS = ("safety", "safe_m", "safety_steps", "safe_min_speed", "safe_window")
 
 
+def drop_idle_safety(hp: dict, keep=()) -> dict:
+    """``hp`` (a Hyper as a dict) without SAFETY_FIELDS (bar ``keep``) while the layer is off:
+    what digests and stored configurations compare (in place; returned)."""
+    if not hp.get("safety"):
+        for k in SAFETY_FIELDS:
+            if k not in keep:
+                hp.pop(k, None)
+    return hp
+
+
 def fingerprint(env, episodes: int, hyper=None) -> str:
     """12 hex digits of what decides an evaluation's per-episode results apart from the method (see
     the module): the environment, the episode count and the user's settings (``hyper``'s fields
@@ -103,8 +113,7 @@ def method_digest(env, name: str, hyper, params=None) -> str:
     doc = {"hyper": hyper_json(method_hyper(name, hyper)),
            "shapes": dataclasses.asdict(policy_config(env, name))}
     if not doc["hyper"]["safety"]:  # fields added with the safety layer: no effect while it is off
-        for k in SAFETY_FIELDS:
-            doc["hyper"].pop(k, None)
+        drop_idle_safety(doc["hyper"])
         doc["shapes"].pop("robot_forward_m", None)
     return "-" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:8]
 

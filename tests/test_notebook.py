@@ -131,3 +131,26 @@ def test_figure4_sweep_rows_recompute_from_the_points():
     best = json.loads((f4 / "best.json").read_text())
     top = max(rows, key=lambda r: float(r["Final"]))
     assert best["best_metrics"]["Final"] == pytest.approx(float(top["Final"]), abs=1e-6)
+
+
+def test_figure4_best_vs_paper_recomputes_from_its_two_points():
+    """The shipped best-vs-paper re-run (docs/results/figure4/best_vs_paper): both points on the
+    same >= 3,000 episodes, and best.json's paired differences are the mean and the normal 95%
+    interval of the per-episode differences, recomputed here with numpy."""
+    import numpy as np
+    import pytest
+
+    bvp = NB.parents[1] / "docs" / "results" / "figure4" / "best_vs_paper"
+    if not (bvp / "best.json").exists():  # (shipped when both halves have run)
+        return
+    best = json.loads((bvp / "best.json").read_text())
+    b, (pr, pa) = best["best"], best["paper_point"]
+    with np.load(bvp / "points" / f"r{b['r_human']:.4f}_a{b['alpha']:.4f}.npz") as zb, \
+            np.load(bvp / "points" / f"r{pr:.4f}_a{pa:.4f}.npz") as zp:
+        for k in ("SR", "H_Coll", "Final"):
+            d = zb[k].astype(np.float64) - zp[k].astype(np.float64)
+            assert len(d) >= 3000
+            got = best["paired_difference_from_paper_point"][k]
+            half = 1.959964 * d.std(ddof=1) / np.sqrt(len(d))
+            assert got["mean"] == pytest.approx(d.mean(), abs=1e-9), k
+            assert got["ci95"] == pytest.approx([d.mean() - half, d.mean() + half], abs=1e-6), k

@@ -40,3 +40,43 @@ def pytest_unconfigure(config):
     made = getattr(config, "_snmap_made_cache", None)
     if made:
         shutil.rmtree(made, ignore_errors=True)
+
+
+# SNMAP_TEST_PROFILE=DIR: for each test, the seconds jax spent tracing and compiling, by function,
+# appended as JSON lines to DIR/<worker>.jsonl (docs/performance.md, "Test time"; summarised by
+# bench/test_profile.py). Off by default: it only listens to jax's own duration events.
+_PROFILE = {"test": None, "rows": {}}
+
+
+def _on_duration(event, secs, **kw):
+    if _PROFILE["test"] is None or "/jax/core/compile/" not in event:
+        return
+    key = (event.rsplit("/", 1)[-1], kw.get("fun_name", "?"))
+    _PROFILE["rows"][key] = _PROFILE["rows"].get(key, 0.0) + secs
+
+
+def pytest_sessionstart(session):
+    if os.environ.get("SNMAP_TEST_PROFILE"):
+        import jax.monitoring
+
+        jax.monitoring.register_event_duration_secs_listener(_on_duration)
+
+
+def pytest_runtest_setup(item):
+    _PROFILE["test"] = item.nodeid
+
+
+def pytest_runtest_logfinish(nodeid, location):
+    path = os.environ.get("SNMAP_TEST_PROFILE")
+    if not path or _PROFILE["test"] is None:
+        return
+    import json
+    import pathlib
+
+    d = pathlib.Path(path)
+    d.mkdir(parents=True, exist_ok=True)
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "main")
+    rows = [{"event": e, "fun": f, "s": round(s, 3)} for (e, f), s in sorted(_PROFILE["rows"].items())]
+    with open(d / f"{worker}.jsonl", "a") as fh:
+        fh.write(json.dumps({"test": nodeid, "compile": rows}) + "\n")
+    _PROFILE["rows"] = {}

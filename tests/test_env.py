@@ -45,6 +45,44 @@ def random_rollouts(env):
     return jax.tree_util.tree_map(np.asarray, eps), np.asarray(poses), np.asarray(hxy), np.asarray(done)
 
 
+@pytest.fixture(scope="module")
+def drawn(env):
+    """64 episodes as reset draws them (no steps): the samplers' outputs."""
+    st = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 64))
+    return jax.tree_util.tree_map(np.asarray, st.pipeline_state.ep)
+
+
+def test_sampled_speeds_and_headings_cover_their_ranges(drawn, env):
+    """Each human's speed is uniform in [speed_lo, speed_hi] x step_m (m/step) and the start
+    heading uniform in [-pi, pi]: in range, spread over it, centred (a wrong unit, range or
+    distribution fails one of these)."""
+    hc = env.cfg.humans
+    v = drawn.human_speed.ravel() / hc.step_m  # m/s-like multiples of the step: [E * N]
+    lo, hi = hc.speed_lo, hc.speed_hi
+    assert v.min() >= lo - 1e-6 and v.max() <= hi + 1e-6
+    assert v.min() < lo + 0.1 * (hi - lo) and v.max() > hi - 0.1 * (hi - lo)
+    assert abs(v.mean() - (lo + hi) / 2) < 0.04  # 192 draws: 5 standard errors
+    th = drawn.start[:, 2]
+    assert th.min() >= -np.pi and th.max() <= np.pi
+    assert th.min() < -2.5 and th.max() > 2.5
+    assert abs(np.cos(th).mean()) < 0.3 and abs(np.sin(th).mean()) < 0.3  # 64 draws: 3.4 s.e.
+
+
+def test_sampled_routes_keep_the_drawing_rules(drawn):
+    """The humans' waypoints as episode.py draws them: a route's first waypoint more than 2 m
+    from the robot's start and more than 1.2 m from every other human's first, each later
+    waypoint more than 2 m from the one before (so a human walks, not shuffles)."""
+    checked = 0
+    for e in np.flatnonzero(drawn.ok):
+        wp = drawn.human_wp[e][drawn.human_valid[e]]  # [n, K, 2]
+        assert (np.linalg.norm(wp[:, 0] - drawn.start[e, :2], axis=-1) > 2.0).all()
+        assert (np.linalg.norm(np.diff(wp, axis=1), axis=-1) > 2.0).all()
+        d = np.linalg.norm(wp[:, None, 0] - wp[None, :, 0], axis=-1)
+        assert (d[~np.eye(len(wp), dtype=bool)] > 1.2).all()
+        checked += 1
+    assert checked >= 48
+
+
 def exact_clearance(occ, res, xy):
     """Distance from each point xy[..., 2] to the nearest occupied cell square (m)."""
     ys, xs = np.nonzero(occ)

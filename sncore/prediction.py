@@ -28,7 +28,8 @@ def history_prediction(hist_xy, hist_valid, horizon: int):
     """Least-squares line x(t), y(t) over the valid history, evaluated at t + k, k = 1..horizon.
 
     hist_xy [N, n, 2] oldest first, the newest at time index n - 1. Returns (pred [N, K, 2],
-    ok bool[N]: at least 2 valid points). Equals ``numpy.polyfit(t, x, 1)`` on the valid points.
+    ok bool[N]: at least 2 valid points). Equals ``numpy.polyfit(t, x, 1)`` on the valid points;
+    a human seen once is predicted standing at that point.
     """
     n = hist_xy.shape[1]
     t = jnp.arange(n, dtype=jnp.float32)

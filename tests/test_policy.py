@@ -84,6 +84,7 @@ def test_history_prediction_equals_polyfit():
     pred, ok = prediction.history_prediction(jnp.asarray(xy), jnp.asarray(valid), K)
     pred, ok = np.asarray(pred), np.asarray(ok)
     t = np.arange(n)
+    np.testing.assert_array_equal(pred[1], np.broadcast_to(xy[1, -1], (K, 2)))  # seen once: stands there
     for i in range(N):
         assert ok[i] == (valid[i].sum() >= 2)
         if not ok[i]:

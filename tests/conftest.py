@@ -1,5 +1,7 @@
 import os
 
+import pytest
+
 # Loading a cached program makes XLA:CPU log harmless lines at ERROR level (as snmap does, hide them).
 os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
 
@@ -62,6 +64,7 @@ def pytest_sessionstart(session):
         jax.monitoring.register_event_duration_secs_listener(_on_duration)
 
 
+@pytest.hookimpl(tryfirst=True)  # before the fixtures are set up: their compiles count for the test
 def pytest_runtest_setup(item):
     _PROFILE["test"] = item.nodeid
 

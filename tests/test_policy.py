@@ -101,12 +101,13 @@ def test_orientation_and_fusion_weights():
     wh, wo = prediction.fusion_weights(0.8, 0.5, 4)
     np.testing.assert_allclose(np.asarray(wh), [0.4, 0.2, 0.1, 0.05], rtol=1e-6)
     np.testing.assert_allclose(np.asarray(wh + wo), 1.0)
-    hist = jnp.ones((1, 4, 2))
-    orient = jnp.zeros((1, 4, 2))
+    hist = jnp.full((1, 4, 2), 2.0)
+    orient = jnp.full((1, 4, 2), 10.0)
     f = prediction.fuse(hist, jnp.array([True]), orient, 0.8, 0.5)
-    np.testing.assert_allclose(np.asarray(f)[0, :, 0], [0.4, 0.2, 0.1, 0.05], rtol=1e-6)
+    wk = np.array([0.4, 0.2, 0.1, 0.05])
+    np.testing.assert_allclose(np.asarray(f)[0, :, 0], wk * 2.0 + (1 - wk) * 10.0, rtol=1e-6)  # the blend
     f = prediction.fuse(hist, jnp.array([False]), orient, 0.8, 0.5)
-    assert np.all(np.asarray(f) == 0)  # no history: orientation alone
+    assert np.all(np.asarray(f) == 10.0)  # no history: orientation alone
 
 
 def test_decay_removes_disk_exactly_after_t_decay_and_keeps_walls():

@@ -85,12 +85,13 @@ def test_velocity_prediction_equals_a_numpy_implementation(lag_decay, scale, dam
 
 
 def test_velocity_prediction_uses_only_valid_points():
-    hist = np.zeros((2, 4, 2), np.float32)
+    hist = np.zeros((3, 4, 2), np.float32)
     hist[0, :, 0] = [100.0, 2.0, 3.0, 4.0]  # oldest point invalid and wild
-    valid = np.array([[False, True, True, True], [False, False, False, True]])
+    valid = np.array([[False, True, True, True], [False, False, False, True],
+                      [True, True, True, False]])  # the newest missing: no velocity
     got, ok = pr.velocity_prediction(jnp.asarray(hist), jnp.asarray(valid), 0.9, 1.0, 1.0, 3)
     np.testing.assert_allclose(np.asarray(got[0, :, 0]), [5.0, 6.0, 7.0], atol=1e-5)
-    assert list(np.asarray(ok)) == [True, False]
+    assert list(np.asarray(ok)) == [True, False, False]
 
 
 def test_fit_recovers_the_parameters_of_a_damped_walk():

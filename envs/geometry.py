@@ -49,22 +49,32 @@ def clearance(occ, res: float, cap_cells: int = 24):
     """Exact Euclidean distance (m) from each cell centre to the nearest occupied cell centre.
 
     occ: bool[H, W]. Distances are capped at ``cap_cells`` cells (beyond that they read
-    cap). Two exact passes of shifted minima: along rows, then combining rows.
+    cap). Two exact passes of shifted minima: along rows, then combining rows. Each pass is a
+    rolled loop over the shift k (an unrolled one compiled 2 s more into every program that draws
+    an episode); every intermediate is a small integer, exact in float32, so the result does not
+    depend on how the passes are written.
     """
     H, W = occ.shape
-    big = float(cap_cells + 1)
-    g = jnp.where(occ, 0.0, big)
-    for k in range(1, cap_cells + 1):
-        left = jnp.pad(occ[:, :-k], ((0, 0), (k, 0)))
-        right = jnp.pad(occ[:, k:], ((0, 0), (0, k)))
-        g = jnp.where(left | right, jnp.minimum(g, float(k)), g)
-    d2 = g * g
-    gp = jnp.pad(g, ((cap_cells, cap_cells), (0, 0)), constant_values=big)
-    for k in range(1, cap_cells + 1):
-        up = gp[cap_cells - k:cap_cells - k + H]
-        dn = gp[cap_cells + k:cap_cells + k + H]
-        d2 = jnp.minimum(d2, jnp.minimum(up, dn) ** 2 + k * k)
-    return jnp.minimum(jnp.sqrt(d2), float(cap_cells)) * res
+    cap = cap_cells
+    big = float(cap + 1)
+    occ_p = jnp.pad(occ, ((0, 0), (cap, cap)))  # free beyond the edges, as before
+
+    def along_row(k, g):  # an occupied cell k to the left or right: at most k
+        left = jax.lax.dynamic_slice(occ_p, (0, cap - k), (H, W))
+        right = jax.lax.dynamic_slice(occ_p, (0, cap + k), (H, W))
+        return jnp.where(left | right, jnp.minimum(g, k.astype(jnp.float32)), g)
+
+    g = jax.lax.fori_loop(1, cap + 1, along_row, jnp.where(occ, 0.0, big))
+    gp = jnp.pad(g, ((cap, cap), (0, 0)), constant_values=big)
+
+    def across_rows(k, d2):
+        up = jax.lax.dynamic_slice(gp, (cap - k, 0), (H, W))
+        dn = jax.lax.dynamic_slice(gp, (cap + k, 0), (H, W))
+        kf = k.astype(jnp.float32)
+        return jnp.minimum(d2, jnp.minimum(up, dn) ** 2 + kf * kf)
+
+    d2 = jax.lax.fori_loop(1, cap + 1, across_rows, g * g)
+    return jnp.minimum(jnp.sqrt(d2), float(cap)) * res
 
 
 def cell_of(xy, res: float, shape):

@@ -93,6 +93,24 @@ def exact_clearance(occ, res, xy):
     return np.sqrt(dx * dx + dy * dy).min(axis=1).reshape(xy.shape[:-1])
 
 
+def test_clearance_is_the_capped_distance_to_the_nearest_occupied_cell_centre():
+    """Against a brute force over every occupied cell (float64): exact to float32 rounding, capped
+    at cap_cells, free beyond the grid's edges, cap everywhere on an empty grid."""
+    from envs.geometry import clearance
+
+    rng = np.random.default_rng(3)
+    for (H, W), dens, cap in (((23, 31), 0.04, 7), ((40, 17), 0.01, 24), ((9, 9), 0.3, 3), ((12, 20), 0.0, 5)):
+        occ = rng.random((H, W)) < dens
+        occ[H // 2, -1] = dens > 0  # one on the edge
+        got = np.asarray(jax.jit(lambda o: clearance(o, 0.05, cap_cells=cap))(jnp.asarray(occ)))
+        rr, cc = np.mgrid[:H, :W]
+        ys, xs = np.nonzero(occ)
+        d = np.full((H, W), np.inf) if not len(ys) else np.sqrt(
+            (rr[..., None] - ys) ** 2.0 + (cc[..., None] - xs) ** 2.0).min(-1)
+        np.testing.assert_allclose(got, np.minimum(d, cap) * 0.05, rtol=1e-6, atol=0)
+        assert (got < cap * 0.05).any() == bool(len(ys))
+
+
 def test_same_key_same_episode_and_different_key_different_layout(env):
     r = jax.jit(env.reset)
     a, b = r(jax.random.PRNGKey(3)), r(jax.random.PRNGKey(3))

@@ -28,6 +28,7 @@ def build_parser() -> argparse.ArgumentParser:
     from experiments import (
         ablation,
         bench,
+        compare,
         departures,
         evaluate,
         hosts,
@@ -48,6 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
     render.add_parser(sub)
     predict_eval.add_parser(sub)
     train_ppo.add_parser(sub)
+    compare.add_parser(sub)
     return p
 
 

@@ -167,14 +167,16 @@ def test_stamping_matches_every_disk_over_the_largest_offset_table():
         np.testing.assert_array_equal(np.asarray(got[k]), _numpy_stamp(layer, centres, radii, mask, t, td, max_r))
 
 
-@pytest.mark.parametrize("max_steps, t", [(500, 490), (dynamic.INT16_STEPS, dynamic.INT16_STEPS - 1),
+# (literal lengths, not INT16_STEPS: a wrong constant must not move the test with it)
+@pytest.mark.parametrize("max_steps, t", [(500, 490), (31766, 31765), (31767, 31766), (33000, 32999),
                                           (40000, 39990)])
 def test_the_dynamic_layer_holds_the_last_steps_of_the_longest_episode(max_steps, t):
-    """The layer's dtype follows the episode length (int16 up to INT16_STEPS): a disk stamped
-    near the end of the longest episode lives exactly T_decay (= 1000, the largest allowed) steps,
-    as in an int64 NumPy layer."""
+    """The layer's dtype follows the episode length (int16 while every step plus T_decay fits:
+    up to 32767 - 1001 = 31766 steps): a disk stamped near the end of the longest episode lives
+    exactly T_decay (= 1000, the largest allowed) steps, as in an int64 NumPy layer."""
     cfg = PolicyConfig.for_env(EnvConfig(max_steps=max_steps))
     assert cfg.max_steps == max_steps
+    assert dynamic.layer_dtype(max_steps) == (jnp.int16 if max_steps <= 31766 else jnp.int32)
     st = snm.init(snm.make_config(cfg), {"pose": jnp.zeros(3), "humans_xy": jnp.zeros((2, 2))})
     want = np.full(st.expire.shape, -1, np.int64)
     want[20, 30] = t + 1000

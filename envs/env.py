@@ -258,7 +258,8 @@ class SocialNavEnv(Env):
         if self.replay is not None:
             hs = replay_humans(sim.ep, sim.t + 1, sim.humans)
         else:
-            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.route_factor, robot_prev_xy=sim.pose[:2])
+            hs = step_humans(k_h, sim.humans, sim.ep, xy, cfg, self.res, self.route_factor, robot_prev_xy=sim.pose[:2],
+                             robot_heading=th_new)
         ghost, dev_sum, extra_path = sim.ghost, sim.dev_sum, sim.extra_path
         if self.disturbs:  # the same key: the robot-free episode's humans, exactly
             ghost = step_humans(k_h, sim.ghost, sim.ep, xy, cfg, self.res, self.route_factor,

@@ -5,7 +5,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-__all__ = ["clearance", "cell_of", "disk_clear", "random_cell", "norm2", "dot2", "mul_exact_terms"]
+__all__ = ["clearance", "cell_of", "disk_clear", "random_cell", "norm2", "dot2", "mul_exact_terms", "axis_offset"]
 
 
 def _split(x):
@@ -38,6 +38,18 @@ def mul_exact_terms(a, b):
 def norm2(v):
     """Euclidean length over the last axis (length 2) of v [..., 2], layout-independent (dot2)."""
     return jnp.sqrt(dot2(v, v))
+
+
+def axis_offset(p, centre, heading, half: float):
+    """p - (the nearest point of a body's axis) [..., 2] (m): the axis is the segment of half
+    length ``half`` (m, static) through ``centre`` [2] along ``heading`` (rad), so that a capsule
+    of radius r around it holds p when the offset is shorter than r. half 0: p - centre."""
+    rel = p - centre
+    if half > 0:
+        u = jnp.stack([jnp.cos(heading), jnp.sin(heading)])
+        t = jnp.clip(dot2(rel, u), -half, half)
+        rel = rel - mul_exact_terms(t[..., None], u)
+    return rel
 
 
 def wrap_angle(a):

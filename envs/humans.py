@@ -12,7 +12,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
-from envs.geometry import cell_of, disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
+from envs.geometry import axis_offset, cell_of, disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
 
 __all__ = ["HumanState", "init_humans", "step_humans", "replay_humans"]
 
@@ -72,9 +72,11 @@ def _path_heading(field, xy, heading, cell_m, n: int = 5):
 
 
 def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, robot_prev_xy=None,
-                robot_seen: bool = True) -> HumanState:
+                robot_seen: bool = True, robot_heading=0.0) -> HumanState:
     """One step of every human. ``robot_xy`` [2]: the robot after its move (m); ``robot_prev_xy``
-    [2] before it (the social force model reads the robot's velocity from the two).
+    [2] before it (the social force model reads the robot's velocity from the two);
+    ``robot_heading`` (rad) after it: the models that see the robot keep out of its footprint
+    (with ``robot.body_length_m``, the capsule along the heading).
     ``robot_seen`` False: the humans of the same episode without the robot (for the disturbance
     metric: nothing they do depends on it)."""
     hc = cfg_env.humans
@@ -133,7 +135,10 @@ def step_humans(key, hs: HumanState, ep, robot_xy, cfg_env, res: float, f: int, 
     elif hc.avoidance in ("social_force", "orca"):
         rp = robot_xy if robot_prev_xy is None else robot_prev_xy
         step = social_force_step if hc.avoidance == "social_force" else orca_crowd_step
-        xy, vel, blocked = step(hs, ep, prop, walk, valid, robot_xy, rp, hc, res, cfg_env.robot.radius_m, robot_seen)
+        rc = cfg_env.robot
+        half = max(0.0, 0.5 * rc.body_length_m - rc.radius_m) if rc.body_length_m > 0 else 0.0
+        xy, vel, blocked = step(hs, ep, prop, walk, valid, robot_xy, rp, hc, res, rc.radius_m, robot_seen,
+                                robot_half=half, robot_heading=robot_heading)
     else:
         xy, blocked = jax.lax.fori_loop(0, N, settle, (hs.xy, jnp.zeros(N, bool)))
     if hc.avoidance in ("social_force", "orca"):  # the body faces its velocity (no turning in place)
@@ -282,21 +287,23 @@ def wall_normal(clear_m, res: float, xy):
     return d, jnp.where((n > 1e-9)[..., None], g / jnp.maximum(n, 1e-9)[..., None], 0.0)
 
 
-def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear_m, res, dt, robot_seen=True):
+def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear_m, res, dt, robot_seen=True,
+                       robot_half: float = 0.0, robot_heading=0.0):
     """Every human's acceleration (m/s^2) [N, 2]: the drive toward its desired velocity ``desired``
     [N, 2] (m/s; zero while standing), the repulsion of the other present humans and of the
-    robot (an agent they see, stepping robot_vel dt_b ahead) weighed by the field of view, and
-    the nearest wall's repulsion U0 / R exp(-d / R) along its normal."""
+    robot (an agent they see, stepping robot_vel dt_b ahead; with ``robot_half`` > 0 a capsule,
+    which repels from the nearest point of its axis) weighed by the field of view, and the
+    nearest wall's repulsion U0 / R exp(-d / R) along its normal."""
     N = xy.shape[0]
     drive = (desired - vel) / SF_TAU_S
     speed = norm2(vel)
     heading = jnp.where((speed > 1e-6)[:, None], vel / jnp.maximum(speed, 1e-6)[:, None], desired / jnp.maximum(
         norm2(desired), 1e-6)[:, None])
 
-    def from_agent(xb, vb):  # on every human from an agent at xb [2] with velocity vb [2]
+    def from_agent(xb, vb, r=None):  # on every human from an agent at xb [2] with velocity vb [2]
         vb_len = norm2(vb)
         eb = jnp.where(vb_len > 1e-6, vb / jnp.maximum(vb_len, 1e-6), 0.0)
-        r = xy - xb[None]
+        r = xy - xb[None] if r is None else r  # r [N, 2]: from the agent's nearest point to each human
         f = sf_pair_force(r, jnp.broadcast_to(vb_len * SF_DT_B_S, (N,)), jnp.broadcast_to(eb, (N, 2)))
         dist = jnp.maximum(norm2(r), 1e-6)
         seen = dot2(heading, -r) >= dist * SF_COS_PHI  # b within a's 200-degree view
@@ -308,14 +315,15 @@ def social_force_accel(xy, vel, desired, walk, valid, robot_xy, robot_vel, clear
         on = valid[j] & (jnp.arange(N) != j)
         total = total + jnp.where(on[:, None], f, 0.0)
     if robot_seen:
-        total = total + from_agent(robot_xy, robot_vel)
+        r_axis = axis_offset(xy, robot_xy, robot_heading, robot_half) if robot_half > 0 else None
+        total = total + from_agent(robot_xy, robot_vel, r_axis)
     d, n = wall_normal(clear_m, res, xy)
     total = total + n * (SF_U0 / SF_R_M * exp_neg(jnp.maximum(d, 0.0) / SF_R_M))[:, None]
     return jnp.where(valid[:, None], total, 0.0)
 
 
 def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, res, robot_r: float,
-                      robot_seen: bool = True):
+                      robot_seen: bool = True, robot_half: float = 0.0, robot_heading=0.0):
     """The social force model's step: desired velocity along the route (toward ``prop``, the
     route's step, at the human's own speed; zero while standing), the acceleration integrated over
     one step (semi-implicit Euler, the speed capped at 1.3 times the desired one), then the hard
@@ -327,12 +335,13 @@ def social_force_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, re
     m_len = norm2(motion)
     desired = jnp.where((walk & (m_len > 1e-9))[:, None], motion / jnp.maximum(m_len, 1e-9)[:, None] * v_des[:, None], 0.0)
     robot_vel = (robot_xy - robot_prev_xy) / dt
-    acc = social_force_accel(hs.xy, hs.vel, desired, walk, valid, robot_xy, robot_vel, ep.clear_m, res, dt, robot_seen)
+    acc = social_force_accel(hs.xy, hs.vel, desired, walk, valid, robot_xy, robot_vel, ep.clear_m, res, dt, robot_seen,
+                             robot_half, robot_heading)
     vel = hs.vel + acc * dt
     sp = norm2(vel)
     cap = SF_VMAX * v_des
     vel = jnp.where((sp > cap)[:, None], vel * (cap / jnp.maximum(sp, 1e-9))[:, None], vel)
-    return _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen)
+    return _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen, robot_half, robot_heading)
 
 
 # ORCA crowds as iGibson's social navigation task builds them with RVO2 (shared notes, peers):
@@ -366,21 +375,24 @@ def orca_crowd_velocity(xy, vel_step, pref, speed, valid, robot_xy, robot_step, 
 
 
 def orca_crowd_step(hs, ep, prop, walk, valid, robot_xy, robot_prev_xy, hc, res, robot_r: float,
-                    robot_seen: bool = True):
+                    robot_seen: bool = True, robot_half: float = 0.0, robot_heading=0.0):
     """ORCA crowds: each walking human prefers its route's step (toward ``prop``, at its own
     speed; standing: zero), takes its ORCA velocity, then the hard limits of ``_settle``.
     Returns (xy [N, 2], vel [N, 2] m/s, blocked bool[N])."""
     dt = hc.step_m / SF_SPEED_MS  # s per simulator step (as the social force model)
     pref = jnp.where(walk[:, None], prop - hs.xy, 0.0)
     v = orca_crowd_velocity(hs.xy, hs.vel * dt, pref, ep.human_speed, valid, robot_xy, robot_xy - robot_prev_xy,
-                            hc, robot_r, ORCA_HORIZON_S / dt, robot_seen)
-    return _settle(hs, ep, v / dt, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen)
+                            hc, robot_r + robot_half, ORCA_HORIZON_S / dt, robot_seen)  # (a capsule: its enclosing disk)
+    return _settle(hs, ep, v / dt, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen, robot_half, robot_heading)
 
 
-def _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen):
+def _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen, robot_half: float = 0.0,
+            robot_heading=0.0):
     """The hard limits of the force-based models: each human in turn (against the others'
     positions as already decided this step) takes its step ``vel dt`` unless it would put the body
-    in a wall, within 2 r + 5 cm of another body or within r + the robot's radius of the robot; then
+    in a wall, within 2 r + 5 cm of another body or within r + the robot's radius of the robot's
+    axis (its centre, or with ``robot_half`` > 0 the segment of that half length along
+    ``robot_heading``: the footprint the collision test uses); then
     the part of the step along what blocks it, else none. Returns (xy [N, 2], vel [N, 2] m/s,
     blocked bool[N]: walking humans that could not move)."""
     N = hs.xy.shape[0]
@@ -393,11 +405,14 @@ def _settle(hs, ep, vel, dt, valid, walk, robot_xy, hc, res, robot_r, robot_seen
         d = jnp.where(others, norm2(p[None] - xy), jnp.inf)
         j = jnp.argmin(d)
         body = d[j] < gap
-        d_robot = norm2(p - robot_xy)
+        if robot_half > 0:
+            d_robot = norm2(axis_offset(p, robot_xy, robot_heading, robot_half))
+        else:
+            d_robot = norm2(p - robot_xy)
         near_robot = (d_robot < hc.radius_m + robot_r) & robot_seen
         wall = ~disk_clear(ep.clear_m, res, p[None], hc.radius_m)[0]
         away_j = hs.xy[i] - xy[j]
-        away_r = hs.xy[i] - robot_xy
+        away_r = axis_offset(hs.xy[i], robot_xy, robot_heading, robot_half) if robot_half > 0 else hs.xy[i] - robot_xy
         away = jnp.where(near_robot & ~(body & (d[j] < d_robot)), away_r, jnp.where(body, away_j, wall_n[i]))
         n = away / jnp.maximum(norm2(away), 1e-9)
         return body | near_robot | wall, n

@@ -156,6 +156,41 @@ def test_the_robot_is_an_agent_they_avoid_and_never_walk_into():
     assert path[-1, 0, 0] > 5.0
 
 
+@pytest.mark.parametrize("model", ["social_force", "orca"])
+def test_they_keep_out_of_the_robots_whole_capsule_not_only_its_disk(model):
+    """The released body (``socialnav_map``: a 1.1 m capsule of radius 0.25 m): a human walking
+    along the robot's axis at its front end, and across its side, never comes within 0.3 + 0.25 m
+    of the axis (the footprint the collision test uses). Kept out of the centre's disk alone, it
+    would stop 0.55 m from the centre: inside the capsule's end."""
+    import dataclasses
+
+    from envs.env import SocialNavEnv
+    from envs.geometry import axis_offset
+    from envs.humans import step_humans
+    from tests.test_presets import _walkers, small
+
+    cfg = small("socialnav_map", avoidance=model)
+    assert cfg.robot.body_length_m == 1.1 and cfg.robot.radius_m == 0.25
+    env = SocialNavEnv(cfg, heights=np.zeros((128, 128), np.float32))
+    robot = jnp.array([3.0, 3.21])
+
+    @jax.jit
+    def walk(ep, hs, heading):
+        def one(hs, k):
+            hs = step_humans(k, hs, ep, robot, env.cfg, env.res, env.route_factor, robot_prev_xy=robot,
+                             robot_heading=heading)
+            return hs, hs.xy[0]
+        return jax.lax.scan(one, hs, jax.random.split(jax.random.PRNGKey(0), 60))[1]
+
+    for heading, route in ((0.0, ((5.0, 3.2), (1.0, 3.2))), (0.0, ((3.2, 5.4), (3.2, 1.0))),
+                           (math.pi / 2, ((3.0, 5.4), (3.0, 1.0)))):
+        ep, hs = _walkers(env, [route], np.nan, speed=0.09)
+        xy = walk(ep, hs.replace(vel=jnp.zeros(hs.xy.shape, jnp.float32)), jnp.float32(heading))
+        gaps = np.asarray(jnp.linalg.norm(axis_offset(xy, robot, jnp.float32(heading), 0.3), axis=-1))
+        assert gaps.min() >= 0.3 + 0.25 - 1e-5, (heading, route, gaps.min())
+        assert np.linalg.norm(np.asarray(xy[-1]) - np.asarray(route[0])) > 1.0  # it walked (up to the robot, or round it)
+
+
 def test_accel_adds_the_drive_the_view_weighted_neighbours_and_the_wall_as_published():
     def accel_in(ep):
         return jax.jit(lambda xy, vel, des, valid: H.social_force_accel(

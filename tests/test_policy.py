@@ -123,7 +123,8 @@ def test_decay_removes_disk_exactly_after_t_decay_and_keeps_walls():
 
 
 def _numpy_stamp(layer, centres, radii, mask, t, t_decay, max_r):
-    """Every disk over every offset within max_r, as experiments/reference.py stamps."""
+    """Every disk over every offset within max_r, as experiments/reference.py stamps (distances
+    compared in float32, as the layer's radii are)."""
     out = np.array(layer, np.int64)
     M = out.shape[0]
     until = t + int(round(t_decay))
@@ -133,7 +134,7 @@ def _numpy_stamp(layer, centres, radii, mask, t, t_decay, max_r):
         r0, c0 = int(np.round(np.float32(y))), int(np.round(np.float32(x)))
         for dr in range(-max_r, max_r + 1):
             for dc in range(-max_r, max_r + 1):
-                if dr * dr + dc * dc <= max_r * max_r and math.hypot(dr, dc) <= rad:
+                if dr * dr + dc * dc <= max_r * max_r and np.float32(math.hypot(dr, dc)) <= np.float32(rad):
                     if 0 <= r0 + dr < M and 0 <= c0 + dc < M:
                         out[r0 + dr, c0 + dc] = max(out[r0 + dr, c0 + dc], until)
     return out
@@ -155,6 +156,11 @@ def test_stamping_matches_every_disk_over_the_largest_offset_table():
         mask = rng.random(P) < [0.0, 0.1, 0.5, 0.9, 1.0, 0.3][k]
         layer = rng.integers(-1, 12, (M, M)).astype(np.int16)
         cases.append((layer, centres, radii, mask, 20 + k, float(k)))
+    # the largest radius exactly a lattice distance, sqrt(10) = |(3, 1)|: 29 offsets lie inside it
+    # and 8 on it, so a table cut at "< radius" ends inside the first chunk of 32 and loses them
+    radii = np.full(P, np.float32(math.hypot(3, 1)), np.float32)
+    cases.append((rng.integers(-1, 12, (M, M)).astype(np.int16), rng.uniform(0, M, (P, 2)).astype(np.float32),
+                  radii, np.ones(P, bool), 26, 2.0))
     for layer, centres, radii, mask, t, td in cases:
         got = dynamic.stamp_disks(jnp.asarray(layer), jnp.asarray(centres), jnp.asarray(radii),
                                   jnp.asarray(mask), t, td, max_r)

@@ -171,6 +171,17 @@ def test_stamping_matches_every_disk_over_the_largest_offset_table():
         *(jnp.asarray(a) for a in stack))
     for k, (layer, centres, radii, mask, t, td) in enumerate(cases):
         np.testing.assert_array_equal(np.asarray(got[k]), _numpy_stamp(layer, centres, radii, mask, t, td, max_r))
+    # more disks than one scatter chunk (16): 20 and 37 of 40 on, so the last chunk that runs
+    # holds disks that are off (packed behind the ones that are on) and must stay off
+    for n_on in (20, 37):
+        centres = rng.uniform(0, M, (40, 2)).astype(np.float32)
+        radii = rng.choice([0.0, 1.0, 2.5, 5.0], 40).astype(np.float32)
+        mask = np.zeros(40, bool)
+        mask[rng.choice(40, n_on, replace=False)] = True
+        layer = rng.integers(-1, 12, (M, M)).astype(np.int16)
+        got = dynamic.stamp_disks(jnp.asarray(layer), jnp.asarray(centres), jnp.asarray(radii),
+                                  jnp.asarray(mask), 30, 4.0, max_r)
+        np.testing.assert_array_equal(np.asarray(got), _numpy_stamp(layer, centres, radii, mask, 30, 4.0, max_r))
 
 
 # (literal lengths, not INT16_STEPS: a wrong constant must not move the test with it)

@@ -12,6 +12,11 @@ cd "$(dirname "$0")/.."
 S="${SNMAP:-.venv/bin/snmap}"
 R=docs/results
 
+# #22 SocialNav-Map+ on the replayed crowds (a must-show; about 10 minutes a scene)
+for sc in zara1 hotel eth; do
+  $S evaluate --methods socialnav_map,socialnav_map_plus --paired-with socialnav_map \
+    --scenario ethucy:envs/data/ethucy/$sc --episodes 500 --out $R/replay-plus/$sc
+done
 # #21 Table II for both full methods, 3,000 paired episodes each (the socialnav_map half and the
 # released seed 0 point are committed; about 19 more points of 10-15 minutes, then the mechanism)
 $S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
@@ -32,9 +37,5 @@ for p in falcon fast_crowd; do
   $S evaluate --preset $p --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
     --paired-with socialnav_map --out $R/table1_$p
 done
-# #22 SocialNav-Map+'s own ablation, and on the replayed crowds
+# #22 SocialNav-Map+'s own ablation
 $S ablation --method socialnav_map_plus --episodes 1000 --seeds 3 --out $R/ablation_plus
-for sc in zara1 hotel eth; do
-  $S evaluate --methods socialnav_map,socialnav_map_plus --paired-with socialnav_map \
-    --scenario ethucy:envs/data/ethucy/$sc --episodes 500 --out $R/replay-plus/$sc
-done

@@ -17,10 +17,13 @@ from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 def test_constant_velocity_is_the_last_displacement_and_zero_without_two_observations():
     hist = jnp.array([[[0.0, 0.0], [1.0, 0.0], [1.1, -0.2]],
                       [[5.0, 5.0], [9.0, 9.0], [2.0, 3.0]],
-                      [[0.0, 0.0], [0.0, 0.0], [0.0, 0.0]]])
+                      [[0.0, 0.0], [1.0, 1.0], [4.0, 4.0]]])  # newest unseen (a stale position stored)
     valid = jnp.array([[True, True, True], [True, False, True], [True, True, False]])
     v = np.asarray(safety.constant_velocity(hist, valid))
     np.testing.assert_allclose(v, [[0.1, -0.2], [0.0, 0.0], [0.0, 0.0]], atol=1e-6)
+    # over two steps: the first human from its oldest point; the unseen newest still gives 0
+    v2 = np.asarray(safety.constant_velocity(hist, valid, 2))
+    np.testing.assert_allclose(v2, [[0.55, -0.1], [-1.5, -1.0], [0.0, 0.0]], atol=1e-6)
 
 
 def test_the_layers_velocity_is_the_mean_over_its_window_and_falls_back_to_one_step():
@@ -63,6 +66,22 @@ def test_clearances_against_closed_form_distances():
         want_fwd = np.linalg.norm(human - [0.0, 0.2], axis=-1).min()
         want_stay = np.linalg.norm(human, axis=-1).min()
         np.testing.assert_allclose(got, [want_fwd, want_stay, want_stay], rtol=1e-5)
+    # k stops at the horizon even when more steps are asked for: a human 2 m away walking at the
+    # robot comes within 1 m at k = 10, 0.9 m at k = 11
+    far = jnp.array([[2.0, 0.0], [50.0, 50.0]])
+    for steps in (10.0, 25.0):
+        np.testing.assert_allclose(np.asarray(safety.clearances(pose, 0.2, far, v, valid, steps, 10))[1:], [1.0, 1.0],
+                                   rtol=1e-5)
+    # a heading off the axes and a human beside the forward step (no mirror symmetry)
+    pose2 = jnp.array([0.3, -0.2, 0.7])
+    xy2, v2 = jnp.array([[0.8, 0.5], [50.0, 50.0]]), jnp.array([[0.0, -0.05], [0.0, 0.0]])
+    got = np.asarray(safety.clearances(pose2, 0.25, xy2, v2, valid, 4.0, 10))
+    ks = np.arange(1, 5)[:, None]
+    human = np.array([0.8, 0.5]) + ks * np.array([0.0, -0.05])
+    ahead = np.array([0.3, -0.2]) + 0.25 * np.array([math.cos(0.7), math.sin(0.7)])
+    np.testing.assert_allclose(got, [np.linalg.norm(human - ahead, axis=-1).min(),
+                                     np.linalg.norm(human - [0.3, -0.2], axis=-1).min(),
+                                     np.linalg.norm(human - [0.3, -0.2], axis=-1).min()], rtol=1e-5)
     # no human counts: infinite clearance; 0 steps ahead: nothing counts either
     assert np.all(np.isinf(safety.clearances(pose, 0.2, xy, v, jnp.array([False, False]), 3.0, 10)))
     assert np.all(np.isinf(safety.clearances(pose, 0.2, xy, v, valid, 0.0, 10)))
@@ -80,6 +99,15 @@ def test_static_clear_sees_an_obstacle_within_the_radius_only():
     assert not bool(f(jnp.array([-1.0, 5.0]), 1.0)) and not bool(f(jnp.array([5.0, 25.0]), 1.0))  # off the grid
     # near the edge the grid's outside counts as blocked
     assert not bool(f(jnp.array([1.0, 10.0]), 2.0)) and bool(f(jnp.array([2.0, 10.0]), 2.0))
+    # radius 0 (the cell alone) on a 12 x 16 grid: each edge cell reads itself, not its neighbour
+    # inwards (an obstacle there), and the cells one past each edge are outside
+    occ2 = np.zeros((12, 16), bool)
+    occ2[1, 5] = occ2[10, 5] = occ2[6, 1] = occ2[6, 14] = True
+    f2 = jax.jit(lambda cell: safety.static_clear(jnp.asarray(occ2), cell, 0.0, 6))
+    for col, row in [(5, 0), (5, 11), (0, 6), (15, 6)]:
+        assert bool(f2(jnp.array([col, row], jnp.float32))), (col, row)
+    for col, row in [(-1, 6), (16, 6), (5, -1), (5, 12)]:
+        assert not bool(f2(jnp.array([col, row], jnp.float32))), (col, row)
 
 
 @pytest.mark.parametrize("action,clear,fwd_ok,enabled,want", [
@@ -94,6 +122,9 @@ def test_static_clear_sees_an_obstacle_within_the_radius_only():
     (STOP, [0.9, 0.1, 0.1], True, True, STOP),      # stop is kept
     (FORWARD, [0.9, 0.3, 0.3], False, True, FORWARD),  # no human near: a wall ahead is the planner's business
     (FORWARD, [0.3, 0.5, 0.5], False, True, LEFT),  # a human near and a wall ahead: stay
+    (LEFT, [0.2, 0.3, 0.9], True, True, RIGHT),     # each turn judged by its own clearance
+    (RIGHT, [0.9, 0.8, 0.3], True, True, FORWARD),
+    (FORWARD, [0.2, 0.3, 0.9], False, True, RIGHT),  # a wall ahead rules out forward only
 ])
 def test_safe_action_picks_the_most_clearance_only_when_the_planner_is_unsafe(action, clear, fwd_ok, enabled, want):
     got, took = safety.safe_action(jnp.int32(action), jnp.array(clear, jnp.float32), jnp.bool_(fwd_ok), 0.6,

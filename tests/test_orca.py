@@ -251,3 +251,159 @@ def test_orca_falcon_blend_closed_form():
     v = np.array([-1.0, 0.1]) / d * (0.6 - d) / 4
     vel_heading = math.atan2(v[1], v[0])
     assert abs(float(t) - (0.8 * vel_heading + 0.2 * 3.0)) < 1e-5
+
+
+# --- the ORCA baseline as a policy: what it derives from the state and the action it picks ---
+RES, GRID, FWD, TURN = 0.1, 64, 0.208, 14.3
+R_ROBOT, R_HUMAN, SUCCESS = 0.25, 0.3, 0.2
+
+
+def _open_field(goal):
+    """The geodesic field (cells) of an empty room: the straight-line distance to the goal's cell."""
+    gr, gc = round(goal[1] / RES), round(goal[0] / RES)
+    r, c = np.mgrid[0:GRID, 0:GRID]
+    return np.hypot(r - gr, c - gc).astype(np.float32)
+
+
+@jax.jit
+def _orca_act(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid):
+    from types import SimpleNamespace as NS
+
+    pol = orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS)
+    sim = NS(humans=NS(xy=hxy, present=present), ep=NS(human_valid=valid))
+    st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h}
+    st2, a = pol.act(None, st, {"pose": pose, "goal": goal, "blocked": blocked}, sim)
+    return a, st2["prev_pose"], st2["prev_h"]
+
+
+def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid, cfg=orca.ORCAConfig()):
+    """The baseline's rule in plain NumPy: the robot's and the humans' velocities from the last two
+    poses (m per step), a preferred velocity toward the point 4 cells down the field (the goal when
+    nearer than 0.8 m) at min(step, distance to goal), RVO2's velocity among the humans within
+    neighbor_dist_m, and the action that turns toward that velocity (or toward the path when it is
+    under min_speed_frac of a step). Returns (action, margin, regime): margin is how far the case is
+    from a threshold that decides it (heading tolerance, speed floor), to skip float32-vs-float64
+    ties; regime (moving, avoiding: ORCA's velocity is not the preferred one), None at a stop."""
+    pos = pose[:2]
+    r, c = int(np.clip(np.round(pos[1] / RES), 0, GRID - 1)), int(np.clip(np.round(pos[0] / RES), 0, GRID - 1))
+    if field[r, c] > 5e5:
+        return 0, np.inf, None
+    for _ in range(4):
+        best = None
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)
+                if best is None or field[rr, cc] < best[0]:
+                    best = (field[rr, cc], rr, cc)
+        r, c = best[1], best[2]
+    dist = np.linalg.norm(goal - pos)
+    stg = goal if dist < 0.8 else np.array([c, r]) * RES
+    if dist <= 0.9 * SUCCESS:
+        return 0, np.inf, None
+    to = stg - pos
+    pref = to / max(np.linalg.norm(to), 1e-9) * min(FWD, dist)
+    others = [(hxy[i], hxy[i] - prev_h[i]) for i in range(len(hxy))
+              if present[i] and valid[i] and np.linalg.norm(hxy[i] - pos) <= cfg.neighbor_dist_m]
+    lines = np_lines(pos, pos - prev_pose[:2], others, R_ROBOT + R_HUMAN + cfg.radius_margin_m,
+                     cfg.time_horizon_steps, 1.0)
+    v = np_solve(lines, FWD, pref)
+    speed = np.linalg.norm(v)
+    moving = speed >= cfg.min_speed_frac * FWD
+    aim = math.atan2(v[1], v[0]) if moving else math.atan2(to[1], to[0])
+    err = (aim - pose[2] + math.pi) % (2 * math.pi) - math.pi
+    margin = min(abs(speed - cfg.min_speed_frac * FWD), abs(abs(err) - math.radians(TURN)), abs(err))
+    regime = (bool(moving), bool(np.linalg.norm(v - pref) > 1e-3))  # (moving, avoiding someone)
+    if moving and abs(err) < math.radians(TURN) and not blocked:
+        return 1, margin, regime
+    return (2 if err > 0 else 3), margin, regime
+
+
+def _one(pose, goal, humans=(), blocked=False, prev_pose=None):
+    """Run the jitted policy on one hand-made case; humans: (xy, velocity m/step, present, valid)."""
+    pose = np.asarray(pose, np.float32)
+    prev = pose - np.array([FWD * math.cos(pose[2]), FWD * math.sin(pose[2]), 0.0], np.float32) \
+        if prev_pose is None else np.asarray(prev_pose, np.float32)
+    hs = list(humans) + [((9.0, 9.0), (0.0, 0.0), False, False)] * (3 - len(humans))
+    hxy = np.array([h[0] for h in hs], np.float32)
+    prev_h = hxy - np.array([h[1] for h in hs], np.float32)
+    present, valid = np.array([h[2] for h in hs]), np.array([h[3] for h in hs])
+    goal = np.asarray(goal, np.float32)
+    field = _open_field(goal)
+    a, p2, h2 = _orca_act(field, pose, prev, goal, np.bool_(blocked), hxy, prev_h, present, valid)
+    ref, _, _ = np_orca_action(field, pose.astype(float), prev.astype(float), goal.astype(float), blocked,
+                            hxy.astype(float), prev_h.astype(float), present, valid)
+    # the state it keeps is this step's pose and positions (the next step's velocities)
+    np.testing.assert_array_equal(np.asarray(p2), pose)
+    np.testing.assert_array_equal(np.asarray(h2), hxy)
+    return int(a), ref
+
+
+def test_orca_policy_hand_made_cases():
+    """Cases with a known action: the sign and units of every velocity the policy derives."""
+    F, L, R, S = 1, 2, 3, 0
+    here, goal = (1.0, 3.2, 0.0), (5.0, 3.2)
+    assert _one(here, goal) == (F, F)  # free way, facing the path
+    assert _one((1.0, 3.2, 0.6), goal) == (R, R)  # path to the right of the heading
+    assert _one((1.0, 3.2, -0.6), goal) == (L, L)
+    assert _one(here, goal, blocked=True) == (R, R)  # facing the path but bumped: turn (err 0 -> right)
+    assert _one((4.9, 3.2, 2.0), goal) == (S, S)  # within 0.9 x success of the goal
+    # a person 1 m ahead walking at the robot (0.1 m/step): the robot leaves the line
+    head_on = _one(here, goal, [((2.0, 3.22), (-0.1, 0.0), True, True)])
+    assert head_on[0] in (L, R) and head_on[0] == head_on[1]
+    # the same person walking away faster than the robot: nothing to avoid (a sign error in the
+    # humans' velocity would make this the head-on case)
+    assert _one(here, goal, [((2.0, 3.22), (0.3, 0.0), True, True)]) == (F, F)
+    # ... and the robot's own velocity: standing still (prev pose = pose), a person 1 m ahead
+    # walking away at 0.1 m/step is no threat; seen as backing into it (a sign error) it would be
+    assert _one(here, goal, [((2.0, 3.22), (0.1, 0.0), True, True)], prev_pose=here) == (F, F)
+    # the head-on person ignored when absent or not one of the episode's humans
+    for present, valid in [(False, True), (True, False)]:
+        assert _one(here, goal, [((2.0, 3.22), (-0.1, 0.0), present, valid)]) == (F, F)
+    # beyond neighbor_dist_m (3 m) a fast walker at the robot is ignored; inside it, avoided
+    assert _one(here, goal, [((4.05, 3.22), (-0.3, 0.0), True, True)]) == (F, F)
+    near = _one(here, goal, [((3.9, 3.22), (-0.3, 0.0), True, True)])
+    assert near[0] in (L, R) and near[0] == near[1]
+
+
+def test_orca_policy_equals_the_numpy_rule_on_random_cases():
+    """Random robots, goals and three humans each (positions within 3.5 m, velocities up to 0.3
+    m/step, some absent or not the episode's): the same action as the NumPy rule, and every action
+    and both speed regimes (moving, waiting) occur."""
+    rng = np.random.default_rng(7)
+    n = 300
+    pose = np.column_stack([rng.uniform(1.5, 4.9, n), rng.uniform(1.5, 4.9, n), rng.uniform(-np.pi, np.pi, n)])
+    goal = rng.uniform(0.5, 5.9, (n, 2))
+    goal[:20] = pose[:20, :2] + rng.normal(size=(20, 2)) * 0.15  # some at the goal
+    # some just beyond the stop radius (the preferred speed is the distance, under a step), with a
+    # person close by walking at the robot (so that the speed changes ORCA's answer)
+    ang, d = rng.uniform(-np.pi, np.pi, 60), rng.uniform(0.185, 0.205, 60)
+    goal[20:80] = pose[20:80, :2] + d[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    pose[20:80, 2] = ang + rng.uniform(-0.4, 0.4, 60)  # facing about the goal: forward or turn is at stake
+    prev = pose - np.column_stack([rng.uniform(-0.05, FWD, n)[:, None] * np.column_stack(
+        [np.cos(pose[:, 2]), np.sin(pose[:, 2])]), np.zeros(n)])
+    hxy = pose[:, None, :2] + rng.uniform(-3.5, 3.5, (n, 3, 2))
+    hv = rng.uniform(-0.3, 0.3, (n, 3, 2))
+    hxy[20:80, 0] = pose[20:80, :2] + rng.uniform(0.5, 0.9, 60)[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
+    hv[20:80, 0] = -(hxy[20:80, 0] - pose[20:80, :2]) * 0.2 + rng.normal(size=(60, 2)) * 0.03
+    present, valid = rng.random((n, 3)) < 0.85, rng.random((n, 3)) < 0.9
+    blocked = rng.random(n) < 0.1
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    fields = np.stack([_open_field(g) for g in goal.astype(np.float32)])
+    got, _, _ = jax.vmap(_orca_act)(f32(fields), f32(pose), f32(prev), f32(goal), jnp.asarray(blocked),
+                                    f32(hxy), f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid))
+    got = np.asarray(got)
+    p32 = lambda x: np.asarray(x, np.float32).astype(float)  # noqa: E731  (the inputs the policy saw)
+    seen, regimes = set(), set()
+    checked = 0
+    for i in range(n):
+        ref, margin, regime = np_orca_action(fields[i], p32(pose[i]), p32(prev[i]), p32(goal[i]), blocked[i],
+                                     p32(hxy[i]), p32(hxy[i] - hv[i]), present[i], valid[i])
+        if margin < 1e-3:
+            continue
+        checked += 1
+        assert got[i] == ref, (i, got[i], ref)
+        seen.add(ref)
+        regimes.add(regime)
+    # every action; moving and waiting; ORCA's velocity both the preferred one and a deviation
+    assert checked >= 280 and seen == {0, 1, 2, 3}
+    assert regimes == {None, (True, True), (True, False), (False, True)}, regimes

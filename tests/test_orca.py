@@ -407,3 +407,87 @@ def test_orca_policy_equals_the_numpy_rule_on_random_cases():
     # every action; moving and waiting; ORCA's velocity both the preferred one and a deviation
     assert checked >= 280 and seen == {0, 1, 2, 3}
     assert regimes == {None, (True, True), (True, False), (False, True)}, regimes
+
+
+@jax.jit
+def _falcon_act(field, pose, last, goal, hxy, prev_h, present, valid):
+    from types import SimpleNamespace as NS
+
+    from envs.baselines.orca_falcon import orca_falcon
+
+    pol = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS)
+    sim = NS(humans=NS(xy=hxy, present=present), ep=NS(human_valid=valid))
+    st2, a = pol.act(None, {"field": field, "prev_h": prev_h, "last": last}, {"pose": pose, "goal": goal}, sim)
+    return a, st2["prev_h"], st2["last"]
+
+
+def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid):
+    """The benchmark's ORCA step in plain NumPy (the module docstring's rule): (action, margin)."""
+    pos = pose[:2]
+    r, c = int(np.clip(np.round(pos[1] / RES), 0, GRID - 1)), int(np.clip(np.round(pos[0] / RES), 0, GRID - 1))
+    for _ in range(4):
+        nb = [(field[min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)],
+               min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+        _, r, c = min(nb, key=lambda t: t[0])  # (min keeps the first of equals, as argmin)
+    dist = np.linalg.norm(goal - pos)
+    stg = goal if dist < 0.8 else np.array([c, r]) * RES
+    if dist <= 0.9 * SUCCESS:
+        return 0, np.inf
+    path_heading = math.atan2(stg[1] - pos[1], stg[0] - pos[0])
+    v_robot = (FWD if last == 1 else 0.0) * np.array([math.cos(pose[2]), math.sin(pose[2])])
+    near = [i for i in range(len(hxy)) if present[i] and valid[i]]
+    ds = {i: np.linalg.norm(hxy[i] - pos) for i in near}
+    target = path_heading
+    if any(d <= 2.0 for d in ds.values()):
+        terms = [(v_robot - (hxy[i] - prev_h[i])) + (hxy[i] - pos) / ds[i] * (0.6 - ds[i]) / 4.0
+                 for i in near if ds[i] > 0.6]
+        v = v_robot + (np.sum(terms, 0) / len(terms) if terms else 0.0)
+        if np.linalg.norm(v) > FWD:
+            v = v / np.linalg.norm(v) * FWD
+        target = 0.8 * math.atan2(v[1], v[0]) + 0.2 * path_heading
+    err = (target - pose[2] + math.pi) % (2 * math.pi) - math.pi
+    margin = min(abs(abs(err) - math.radians(TURN)), abs(err))
+    if abs(err) < math.radians(TURN):
+        return 1, margin
+    return (2 if err > 0 else 3), margin
+
+
+def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
+    """The benchmark's ORCA as a policy (what it derives from the state: the humans' velocities from
+    the last two positions, who counts, the robot's velocity from its last action) against the
+    NumPy rule: 300 random cases with three humans each, humans mostly within the 2 m that turns
+    the blend on; and a hand-made pair where only the sign of the humans' velocity decides."""
+    rng = np.random.default_rng(11)
+    n = 300
+    pose = np.column_stack([rng.uniform(1.5, 4.9, n), rng.uniform(1.5, 4.9, n), rng.uniform(-np.pi, np.pi, n)])
+    goal = rng.uniform(0.5, 5.9, (n, 2))
+    goal[:20] = pose[:20, :2] + rng.normal(size=(20, 2)) * 0.15
+    last = rng.integers(0, 4, n)
+    hxy = pose[:, None, :2] + rng.uniform(-2.5, 2.5, (n, 3, 2))
+    hv = rng.uniform(-0.3, 0.3, (n, 3, 2))
+    present, valid = rng.random((n, 3)) < 0.85, rng.random((n, 3)) < 0.9
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    fields = np.stack([_open_field(g) for g in goal.astype(np.float32)])
+    got, h2, last2 = jax.vmap(_falcon_act)(f32(fields), f32(pose), jnp.asarray(last, jnp.int32), f32(goal), f32(hxy),
+                                           f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid))
+    got = np.asarray(got)
+    np.testing.assert_array_equal(np.asarray(last2), got)  # it remembers the action it took
+    np.testing.assert_array_equal(np.asarray(h2), np.asarray(f32(hxy)))
+    p32 = lambda x: np.asarray(x, np.float32).astype(float)  # noqa: E731
+    checked, seen = 0, set()
+    for i in range(n):
+        ref, margin = np_falcon_action(fields[i], p32(pose[i]), last[i], p32(goal[i]), p32(hxy[i]),
+                                       p32(hxy[i] - hv[i]), present[i], valid[i])
+        if margin < 1e-3:
+            continue
+        checked += 1
+        seen.add(ref)
+        assert got[i] == ref, (i, got[i], ref)
+    assert checked >= 280 and seen == {0, 1, 2, 3}
+    # a person 1 m ahead and 0.3 m to the left crossing at 0.2 m/step: walking left (+y), the blend
+    # steers the robot right, behind them (its velocity minus theirs); walking right, left. A sign
+    # error in the humans' velocity swaps the two
+    one = lambda vy: int(_falcon_act(f32(_open_field(np.float32([5.0, 3.2]))), f32([1.0, 3.2, 0.0]), jnp.int32(1),  # noqa: E731
+                                     f32([5.0, 3.2]), f32([[2.0, 3.5]] * 3), f32([[2.0, 3.5 - vy]] * 3),
+                                     jnp.array([True, False, False]), jnp.array([True] * 3))[0])
+    assert (one(0.2), one(-0.2)) == (3, 2)  # (RIGHT, LEFT)

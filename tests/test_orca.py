@@ -1,6 +1,7 @@
 """ORCA: half-planes, the incremental linear program and its fallback, against a plain NumPy port
 of RVO2 (early returns, Python lists), and two agents passing head-on."""
 
+import dataclasses
 import math
 
 import jax
@@ -227,9 +228,18 @@ def test_two_agents_head_on_pass_without_contact(offset):
         assert np.linalg.norm(pos - goals, axis=1).max() < 0.05  # and both arrive
 
 
-def test_orca_config_refuses_bad_values():
-    with pytest.raises(ValueError, match="orca.time_horizon_steps must be in"):
-        orca.ORCAConfig(time_horizon_steps=0.0)
+@pytest.mark.parametrize("field,lo,hi", [("time_horizon_steps", 1.0, 1000.0), ("neighbor_dist_m", 0.0, 100.0),
+                                         ("radius_margin_m", 0.0, 1.0), ("min_speed_frac", 0.0, 1.0)])
+def test_orca_config_takes_its_range_and_refuses_outside_it(field, lo, hi):
+    """Each field's range to its ends (both accepted), a value just outside either end and NaN
+    refused in one line that names the field and the range; the config is frozen."""
+    for v in (lo, hi):
+        assert getattr(orca.ORCAConfig(**{field: v}), field) == v
+    for v in (lo - 1e-3, hi + 1e-3, float("nan")):
+        with pytest.raises(ValueError, match=rf"^orca\.{field} must be in \[{lo}, {hi}\]; got"):
+            orca.ORCAConfig(**{field: v})
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        setattr(orca.ORCAConfig(), field, lo)
 
 
 def test_orca_falcon_blend_closed_form():
@@ -276,7 +286,12 @@ def _orca_act(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid
     return a, st2["prev_pose"], st2["prev_h"]
 
 
-def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid, cfg=orca.ORCAConfig()):
+# RVO2's and the project's documented values (envs/baselines/orca.py), kept here so that a changed
+# default fails the comparison below instead of moving both sides
+TAU, NEIGHBOR_M, MARGIN_M, MIN_SPEED_FRAC = 10.0, 3.0, 0.05, 0.2
+
+
+def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid):
     """The baseline's rule in plain NumPy: the robot's and the humans' velocities from the last two
     poses (m per step), a preferred velocity toward the point 4 cells down the field (the goal when
     nearer than 0.8 m) at min(step, distance to goal), RVO2's velocity among the humans within
@@ -303,15 +318,14 @@ def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, 
     to = stg - pos
     pref = to / max(np.linalg.norm(to), 1e-9) * min(FWD, dist)
     others = [(hxy[i], hxy[i] - prev_h[i]) for i in range(len(hxy))
-              if present[i] and valid[i] and np.linalg.norm(hxy[i] - pos) <= cfg.neighbor_dist_m]
-    lines = np_lines(pos, pos - prev_pose[:2], others, R_ROBOT + R_HUMAN + cfg.radius_margin_m,
-                     cfg.time_horizon_steps, 1.0)
+              if present[i] and valid[i] and np.linalg.norm(hxy[i] - pos) <= NEIGHBOR_M]
+    lines = np_lines(pos, pos - prev_pose[:2], others, R_ROBOT + R_HUMAN + MARGIN_M, TAU, 1.0)
     v = np_solve(lines, FWD, pref)
     speed = np.linalg.norm(v)
-    moving = speed >= cfg.min_speed_frac * FWD
+    moving = speed >= MIN_SPEED_FRAC * FWD
     aim = math.atan2(v[1], v[0]) if moving else math.atan2(to[1], to[0])
     err = (aim - pose[2] + math.pi) % (2 * math.pi) - math.pi
-    margin = min(abs(speed - cfg.min_speed_frac * FWD), abs(abs(err) - math.radians(TURN)), abs(err))
+    margin = min(abs(speed - MIN_SPEED_FRAC * FWD), abs(abs(err) - math.radians(TURN)), abs(err))
     regime = (bool(moving), bool(np.linalg.norm(v - pref) > 1e-3))  # (moving, avoiding someone)
     if moving and abs(err) < math.radians(TURN) and not blocked:
         return 1, margin, regime

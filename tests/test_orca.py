@@ -286,6 +286,18 @@ def _orca_act(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid
     return a, st2["prev_pose"], st2["prev_h"]
 
 
+def np_path_target(field, pos, goal):
+    """A*'s path target in NumPy: 4 steepest 8-neighbour descents from the robot's cell (the first
+    of equal neighbours, as argmin), the goal when nearer than 0.8 m; and whether the cell is cut off."""
+    r, c = int(np.clip(np.round(pos[1] / RES), 0, GRID - 1)), int(np.clip(np.round(pos[0] / RES), 0, GRID - 1))
+    cut_off = field[r, c] > 5e5
+    for _ in range(4):
+        nb = [(field[min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)],
+               min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+        _, r, c = min(nb, key=lambda t: t[0])
+    return (goal if np.linalg.norm(goal - pos) < 0.8 else np.array([c, r]) * RES), cut_off
+
+
 # RVO2's and the project's documented values (envs/baselines/orca.py), kept here so that a changed
 # default fails the comparison below instead of moving both sides
 TAU, NEIGHBOR_M, MARGIN_M, MIN_SPEED_FRAC = 10.0, 3.0, 0.05, 0.2
@@ -300,20 +312,9 @@ def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, 
     from a threshold that decides it (heading tolerance, speed floor), to skip float32-vs-float64
     ties; regime (moving, avoiding: ORCA's velocity is not the preferred one), None at a stop."""
     pos = pose[:2]
-    r, c = int(np.clip(np.round(pos[1] / RES), 0, GRID - 1)), int(np.clip(np.round(pos[0] / RES), 0, GRID - 1))
-    if field[r, c] > 5e5:
-        return 0, np.inf, None
-    for _ in range(4):
-        best = None
-        for dr in (-1, 0, 1):
-            for dc in (-1, 0, 1):
-                rr, cc = min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)
-                if best is None or field[rr, cc] < best[0]:
-                    best = (field[rr, cc], rr, cc)
-        r, c = best[1], best[2]
+    stg, cut_off = np_path_target(field, pos, goal)
     dist = np.linalg.norm(goal - pos)
-    stg = goal if dist < 0.8 else np.array([c, r]) * RES
-    if dist <= 0.9 * SUCCESS:
+    if cut_off or dist <= 0.9 * SUCCESS:
         return 0, np.inf, None
     to = stg - pos
     pref = to / max(np.linalg.norm(to), 1e-9) * min(FWD, dist)
@@ -332,7 +333,7 @@ def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, 
     return (2 if err > 0 else 3), margin, regime
 
 
-def _one(pose, goal, humans=(), blocked=False, prev_pose=None):
+def _one(pose, goal, humans=(), blocked=False, prev_pose=None, cut_off=False):
     """Run the jitted policy on one hand-made case; humans: (xy, velocity m/step, present, valid)."""
     pose = np.asarray(pose, np.float32)
     prev = pose - np.array([FWD * math.cos(pose[2]), FWD * math.sin(pose[2]), 0.0], np.float32) \
@@ -343,6 +344,8 @@ def _one(pose, goal, humans=(), blocked=False, prev_pose=None):
     present, valid = np.array([h[2] for h in hs]), np.array([h[3] for h in hs])
     goal = np.asarray(goal, np.float32)
     field = _open_field(goal)
+    if cut_off:  # the robot's room unreachable from the goal (path_field's value for it)
+        field[:, :20] = 1e6
     a, p2, h2 = _orca_act(field, pose, prev, goal, np.bool_(blocked), hxy, prev_h, present, valid)
     ref, _, _ = np_orca_action(field, pose.astype(float), prev.astype(float), goal.astype(float), blocked,
                             hxy.astype(float), prev_h.astype(float), present, valid)
@@ -361,6 +364,7 @@ def test_orca_policy_hand_made_cases():
     assert _one((1.0, 3.2, -0.6), goal) == (L, L)
     assert _one(here, goal, blocked=True) == (R, R)  # facing the path but bumped: turn (err 0 -> right)
     assert _one((4.9, 3.2, 2.0), goal) == (S, S)  # within 0.9 x success of the goal
+    assert _one(here, goal, cut_off=True) == (S, S)  # no path to the goal
     # a person 1 m ahead walking at the robot (0.1 m/step): the robot leaves the line
     head_on = _one(here, goal, [((2.0, 3.22), (-0.1, 0.0), True, True)])
     assert head_on[0] in (L, R) and head_on[0] == head_on[1]
@@ -438,14 +442,9 @@ def _falcon_act(field, pose, last, goal, hxy, prev_h, present, valid):
 def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid):
     """The benchmark's ORCA step in plain NumPy (the module docstring's rule): (action, margin)."""
     pos = pose[:2]
-    r, c = int(np.clip(np.round(pos[1] / RES), 0, GRID - 1)), int(np.clip(np.round(pos[0] / RES), 0, GRID - 1))
-    for _ in range(4):
-        nb = [(field[min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)],
-               min(max(r + dr, 0), GRID - 1), min(max(c + dc, 0), GRID - 1)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
-        _, r, c = min(nb, key=lambda t: t[0])  # (min keeps the first of equals, as argmin)
+    stg, cut_off = np_path_target(field, pos, goal)
     dist = np.linalg.norm(goal - pos)
-    stg = goal if dist < 0.8 else np.array([c, r]) * RES
-    if dist <= 0.9 * SUCCESS:
+    if cut_off or dist <= 0.9 * SUCCESS:
         return 0, np.inf
     path_heading = math.atan2(stg[1] - pos[1], stg[0] - pos[0])
     v_robot = (FWD if last == 1 else 0.0) * np.array([math.cos(pose[2]), math.sin(pose[2])])
@@ -505,3 +504,7 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
                                      f32([5.0, 3.2]), f32([[2.0, 3.5]] * 3), f32([[2.0, 3.5 - vy]] * 3),
                                      jnp.array([True, False, False]), jnp.array([True] * 3))[0])
     assert (one(0.2), one(-0.2)) == (3, 2)  # (RIGHT, LEFT)
+    cut = _open_field(np.float32([5.0, 3.2]))
+    cut[:, :20] = 1e6  # the robot's room unreachable: stop
+    assert int(_falcon_act(f32(cut), f32([1.0, 3.2, 0.0]), jnp.int32(1), f32([5.0, 3.2]), f32([[9.0, 9.0]] * 3),
+                           f32([[9.0, 9.0]] * 3), jnp.zeros(3, bool), jnp.ones(3, bool))[0]) == 0

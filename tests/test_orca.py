@@ -504,6 +504,12 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
                                      f32([5.0, 3.2]), f32([[2.0, 3.5]] * 3), f32([[2.0, 3.5 - vy]] * 3),
                                      jnp.array([True, False, False]), jnp.array([True] * 3))[0])
     assert (one(0.2), one(-0.2)) == (3, 2)  # (RIGHT, LEFT)
+    # the blend's reach, 2 m, inclusive: a person exactly 2 m ahead crossing at 0.3 m/step turns the
+    # robot (right, behind them); 2.1 m ahead, the path alone (forward)
+    at = lambda x: int(_falcon_act(f32(_open_field(np.float32([5.0, 3.2]))), f32([1.0, 3.2, 0.0]), jnp.int32(1),  # noqa: E731
+                                   f32([5.0, 3.2]), f32([[x, 3.2]] * 3), f32([[x, 2.9]] * 3),
+                                   jnp.array([True, False, False]), jnp.array([True] * 3))[0])
+    assert (at(3.0), at(3.1)) == (3, 1)
     cut = _open_field(np.float32([5.0, 3.2]))
     cut[:, :20] = 1e6  # the robot's room unreachable: stop
     assert int(_falcon_act(f32(cut), f32([1.0, 3.2, 0.0]), jnp.int32(1), f32([5.0, 3.2]), f32([[9.0, 9.0]] * 3),

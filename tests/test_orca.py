@@ -475,6 +475,9 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     pose = np.column_stack([rng.uniform(1.5, 4.9, n), rng.uniform(1.5, 4.9, n), rng.uniform(-np.pi, np.pi, n)])
     goal = rng.uniform(0.5, 5.9, (n, 2))
     goal[:20] = pose[:20, :2] + rng.normal(size=(20, 2)) * 0.15
+    # half of them facing about the goal, so that forward or turn is at stake
+    to_goal = np.arctan2(goal[150:, 1] - pose[150:, 1], goal[150:, 0] - pose[150:, 0])
+    pose[150:, 2] = to_goal + rng.uniform(-0.5, 0.5, n - 150)
     last = rng.integers(0, 4, n)
     hxy = pose[:, None, :2] + rng.uniform(-2.5, 2.5, (n, 3, 2))
     hv = rng.uniform(-0.3, 0.3, (n, 3, 2))
@@ -510,6 +513,9 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
                                    f32([5.0, 3.2]), f32([[x, 3.2]] * 3), f32([[x, 2.9]] * 3),
                                    jnp.array([True, False, False]), jnp.array([True] * 3))[0])
     assert (at(3.0), at(3.1)) == (3, 1)
+    # only people farther than the combined radius (0.6 m) count: one exactly 0.6 m ahead (1.6 - 1.0
+    # is 0.6 in float32) crossing is ignored (forward); 0.7 m ahead, avoided
+    assert (at(1.6), at(1.7)) == (1, 3)
     cut = _open_field(np.float32([5.0, 3.2]))
     cut[:, :20] = 1e6  # the robot's room unreachable: stop
     assert int(_falcon_act(f32(cut), f32([1.0, 3.2, 0.0]), jnp.int32(1), f32([5.0, 3.2]), f32([[9.0, 9.0]] * 3),

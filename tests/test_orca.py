@@ -520,3 +520,35 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     cut[:, :20] = 1e6  # the robot's room unreachable: stop
     assert int(_falcon_act(f32(cut), f32([1.0, 3.2, 0.0]), jnp.int32(1), f32([5.0, 3.2]), f32([[9.0, 9.0]] * 3),
                            f32([[9.0, 9.0]] * 3), jnp.zeros(3, bool), jnp.ones(3, bool))[0]) == 0
+
+
+def test_both_orca_policies_start_from_the_first_observation():
+    """init: the A* field on the true map inflated by the robot's radius (+0.1 m), and the first
+    observation as the previous one (so the first step sees everyone standing still, the robot
+    too); the benchmark's ORCA starts as after a stop (no forward velocity of its own)."""
+    from types import SimpleNamespace as NS
+
+    from envs.baselines.astar import path_field
+    from envs.baselines.orca_falcon import orca_falcon
+
+    goal = np.float32([5.0, 3.2])
+    wall = np.zeros((GRID, GRID), bool)
+    wall[10:50, 30] = True  # a wall across most of the room: the robot's radius decides the gap
+    rr, cc = np.nonzero(wall)
+    r, c = np.mgrid[0:GRID, 0:GRID]
+    clear = np.min(np.hypot(r[..., None] - rr, c[..., None] - cc), -1).astype(np.float32) * RES
+    sim = NS(ep=NS(clear_m=jnp.asarray(clear), goal_field=jnp.asarray(_open_field(goal)),
+                   human_valid=jnp.ones(3, bool)),
+             humans=NS(xy=jnp.asarray([[2.0, 3.0], [3.5, 1.0], [4.0, 5.0]], jnp.float32), present=jnp.ones(3, bool)))
+    obs = {"pose": jnp.asarray([1.0, 3.2, 0.3], jnp.float32), "goal": jnp.asarray(goal), "blocked": jnp.bool_(False)}
+    want_field = np.asarray(path_field(sim, RES, R_ROBOT))
+    assert not np.array_equal(want_field, np.asarray(path_field(sim, RES, R_ROBOT + 0.3)))  # the radius matters here
+    st = orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS).init(None, obs, sim)
+    assert set(st) == {"field", "prev_pose", "prev_h"}
+    np.testing.assert_array_equal(np.asarray(st["field"]), want_field)
+    np.testing.assert_array_equal(np.asarray(st["prev_pose"]), np.asarray(obs["pose"]))
+    np.testing.assert_array_equal(np.asarray(st["prev_h"]), np.asarray(sim.humans.xy))
+    fst = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS).init(None, obs, sim)
+    assert set(fst) == {"field", "prev_h", "last"} and int(fst["last"]) == 0  # STOP
+    np.testing.assert_array_equal(np.asarray(fst["field"]), want_field)
+    np.testing.assert_array_equal(np.asarray(fst["prev_h"]), np.asarray(sim.humans.xy))

@@ -314,7 +314,7 @@ def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, 
     pos = pose[:2]
     stg, cut_off = np_path_target(field, pos, goal)
     dist = np.linalg.norm(goal - pos)
-    if cut_off or dist <= 0.9 * SUCCESS:
+    if cut_off or dist <= np.float32(0.9 * SUCCESS):  # (the float32 threshold the policy compares with)
         return 0, np.inf, None
     to = stg - pos
     pref = to / max(np.linalg.norm(to), 1e-9) * min(FWD, dist)
@@ -365,6 +365,9 @@ def test_orca_policy_hand_made_cases():
     assert _one(here, goal, blocked=True) == (R, R)  # facing the path but bumped: turn (err 0 -> right)
     assert _one((4.9, 3.2, 2.0), goal) == (S, S)  # within 0.9 x success of the goal
     assert _one(here, goal, cut_off=True) == (S, S)  # no path to the goal
+    # the stop radius, 0.9 x success = 0.18 m, inclusive (0.18 - 0.0 is 0.18 in float32)
+    just_out = float(np.nextafter(np.float32(0.18), np.float32(1.0)))
+    assert (_one((0.0, 3.2, 0.0), (0.18, 3.2)), _one((0.0, 3.2, 0.0), (just_out, 3.2))) == ((S, S), (F, F))
     # a person 1 m ahead walking at the robot (0.1 m/step): the robot leaves the line
     head_on = _one(here, goal, [((2.0, 3.22), (-0.1, 0.0), True, True)])
     assert head_on[0] in (L, R) and head_on[0] == head_on[1]
@@ -444,7 +447,7 @@ def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid):
     pos = pose[:2]
     stg, cut_off = np_path_target(field, pos, goal)
     dist = np.linalg.norm(goal - pos)
-    if cut_off or dist <= 0.9 * SUCCESS:
+    if cut_off or dist <= np.float32(0.9 * SUCCESS):  # (the float32 threshold the policy compares with)
         return 0, np.inf
     path_heading = math.atan2(stg[1] - pos[1], stg[0] - pos[0])
     v_robot = (FWD if last == 1 else 0.0) * np.array([math.cos(pose[2]), math.sin(pose[2])])
@@ -516,6 +519,11 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     # only people farther than the combined radius (0.6 m) count: one exactly 0.6 m ahead (1.6 - 1.0
     # is 0.6 in float32) crossing is ignored (forward); 0.7 m ahead, avoided
     assert (at(1.6), at(1.7)) == (1, 3)
+    # the stop radius, 0.9 x success = 0.18 m, inclusive
+    for gx, want in [(0.18, 0), (float(np.nextafter(np.float32(0.18), np.float32(1.0))), 1)]:
+        g = np.float32([gx, 3.2])
+        assert int(_falcon_act(f32(_open_field(g)), f32([0.0, 3.2, 0.0]), jnp.int32(1), f32(g), f32([[9.0, 9.0]] * 3),
+                               f32([[9.0, 9.0]] * 3), jnp.zeros(3, bool), jnp.ones(3, bool))[0]) == want
     cut = _open_field(np.float32([5.0, 3.2]))
     cut[:, :20] = 1e6  # the robot's room unreachable: stop
     assert int(_falcon_act(f32(cut), f32([1.0, 3.2, 0.0]), jnp.int32(1), f32([5.0, 3.2]), f32([[9.0, 9.0]] * 3),
@@ -548,7 +556,13 @@ def test_both_orca_policies_start_from_the_first_observation():
     np.testing.assert_array_equal(np.asarray(st["field"]), want_field)
     np.testing.assert_array_equal(np.asarray(st["prev_pose"]), np.asarray(obs["pose"]))
     np.testing.assert_array_equal(np.asarray(st["prev_h"]), np.asarray(sim.humans.xy))
-    fst = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS).init(None, obs, sim)
+    fpol = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS)
+    fst = fpol.init(None, obs, sim)
     assert set(fst) == {"field", "prev_h", "last"} and int(fst["last"]) == 0  # STOP
     np.testing.assert_array_equal(np.asarray(fst["field"]), want_field)
     np.testing.assert_array_equal(np.asarray(fst["prev_h"]), np.asarray(sim.humans.xy))
+    # each step hands the next the state it started from: the same keys, the field unchanged
+    for pol, s0 in [(orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS), st), (fpol, fst)]:
+        s1, _ = pol.act(None, s0, obs, sim)
+        assert set(s1) == set(s0)
+        np.testing.assert_array_equal(np.asarray(s1["field"]), want_field)

@@ -384,6 +384,10 @@ def test_orca_policy_hand_made_cases():
     assert _one(here, goal, [((4.05, 3.22), (-0.3, 0.0), True, True)]) == (F, F)
     near = _one(here, goal, [((3.9, 3.22), (-0.3, 0.0), True, True)])
     assert near[0] in (L, R) and near[0] == near[1]
+    # ... inclusive: exactly 3 m ahead (4.0 - 1.0 in float32) avoided, the next float32 ignored
+    edge = [_one(here, goal, [((x, 3.2), (-0.3, 0.0), True, True)])
+            for x in (4.0, float(np.nextafter(np.float32(4.0), np.float32(5.0))))]
+    assert edge[0][0] in (L, R) and edge[0][0] == edge[0][1] and edge[1] == (F, F)
 
 
 def test_orca_policy_equals_the_numpy_rule_on_random_cases():

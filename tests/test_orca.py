@@ -561,6 +561,7 @@ def test_both_orca_policies_start_from_the_first_observation():
     np.testing.assert_array_equal(np.asarray(st["prev_pose"]), np.asarray(obs["pose"]))
     np.testing.assert_array_equal(np.asarray(st["prev_h"]), np.asarray(sim.humans.xy))
     fpol = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS)
+    assert fpol.reads_depth is False  # it runs without the camera
     fst = fpol.init(None, obs, sim)
     assert set(fst) == {"field", "prev_h", "last"} and int(fst["last"]) == 0  # STOP
     np.testing.assert_array_equal(np.asarray(fst["field"]), want_field)
@@ -570,3 +571,43 @@ def test_both_orca_policies_start_from_the_first_observation():
         s1, _ = pol.act(None, s0, obs, sim)
         assert set(s1) == set(s0)
         np.testing.assert_array_equal(np.asarray(s1["field"]), want_field)
+
+
+def test_orca_make_reads_the_env_and_shares_avoidance_only_with_reacting_humans():
+    """``make(env)``: the env's robot and human radii, step, turn and success radius, and the
+    robot's share of each avoidance: all of it when the humans ignore the robot (RVO2's
+    responsibility 1), half when they react. Checked against direct constructions on the same
+    random cases, on which the two shares choose different actions."""
+    from types import SimpleNamespace as NS
+
+    def env(react):
+        return NS(res=RES, cfg=NS(robot=NS(radius_m=R_ROBOT, forward_m=FWD, turn_deg=TURN), success_m=SUCCESS,
+                                  humans=NS(radius_m=R_HUMAN, react_to_robot=react)))
+
+    def runner(pol):
+        def one(field, pose, prev_pose, goal, hxy, prev_h):
+            sim = NS(humans=NS(xy=hxy, present=jnp.ones(3, bool)), ep=NS(human_valid=jnp.ones(3, bool)))
+            st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h}
+            return pol.act(None, st, {"pose": pose, "goal": goal, "blocked": jnp.bool_(False)}, sim)[1]
+        return jax.jit(jax.vmap(one))
+
+    rng = np.random.default_rng(5)
+    n = 200
+    pose = np.column_stack([rng.uniform(2.0, 4.4, n), rng.uniform(2.0, 4.4, n), np.zeros(n)])
+    goal = pose[:, :2] + np.column_stack([rng.uniform(1.0, 1.5, n), rng.normal(size=n) * 0.1])
+    pose[:, 2] = rng.uniform(-0.3, 0.3, n)
+    prev = pose - np.column_stack([FWD * np.cos(pose[:, 2]), FWD * np.sin(pose[:, 2]), np.zeros(n)])
+    # one person 0.7-1.5 m ahead walking at the robot; the other two beyond the 3 m neighbourhood
+    hxy = np.repeat(pose[:, None, :2] + [[5.0, 5.0]], 3, 1)
+    hxy[:, 0] = pose[:, :2] + np.column_stack([rng.uniform(0.7, 1.5, n), rng.normal(size=n) * 0.3])
+    hv = np.zeros((n, 3, 2))
+    hv[:, 0] = np.column_stack([rng.uniform(-0.2, 0.0, n), rng.normal(size=n) * 0.05])
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    args = (f32(np.stack([_open_field(g) for g in goal.astype(np.float32)])), f32(pose), f32(prev), f32(goal),
+            f32(hxy), f32(hxy - hv))
+    full = np.asarray(runner(orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS, responsibility=1.0))(*args))
+    half = np.asarray(runner(orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS, responsibility=0.5))(*args))
+    assert (full != half).sum() >= 10  # the cases tell the two shares apart
+    np.testing.assert_array_equal(np.asarray(runner(orca.make(env(False)))(*args)), full)
+    np.testing.assert_array_equal(np.asarray(runner(orca.make(env(True)))(*args)), half)
+    assert orca.make(env(False)).reads_depth is False  # it runs without the camera

@@ -611,3 +611,16 @@ def test_orca_make_reads_the_env_and_shares_avoidance_only_with_reacting_humans(
     np.testing.assert_array_equal(np.asarray(runner(orca.make(env(False)))(*args)), full)
     np.testing.assert_array_equal(np.asarray(runner(orca.make(env(True)))(*args)), half)
     assert orca.make(env(False)).reads_depth is False  # it runs without the camera
+
+    # the benchmark's ORCA reads the same fields
+    from envs.baselines import orca_falcon as of
+
+    def frunner(pol):
+        def one(field, pose, goal, hxy, prev_h):
+            sim = NS(humans=NS(xy=hxy, present=jnp.ones(3, bool)), ep=NS(human_valid=jnp.ones(3, bool)))
+            return pol.act(None, {"field": field, "prev_h": prev_h, "last": jnp.int32(1)}, {"pose": pose, "goal": goal}, sim)[1]
+        return jax.jit(jax.vmap(one))
+
+    fargs = (args[0], args[1], args[3], args[4], args[5])
+    np.testing.assert_array_equal(np.asarray(frunner(of.make(env(False)))(*fargs)),
+                                  np.asarray(frunner(of.orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS))(*fargs)))

@@ -1,0 +1,33 @@
+#!/usr/bin/env bash
+# Run mutmut 2.5.1's mutants of one file one at a time (docs/performance.md, "What the tests catch").
+# mutmut's own `run` stops on some files with "Attribute Mutant.line is required"; this loop only
+# asks it for the mutants (`mutmut apply N`) and records pytest's exit code per mutant:
+# 1 killed, 2 the module no longer imports (loud, also killed), 0 survived.
+#
+#   git clone -q . /tmp/mut && cd /tmp/mut
+#   /tmp/mmvenv/bin/mutmut run --paths-to-mutate F --runner true   # fills .mutmut-cache; Ctrl-C once it checks
+#   bash bench/mutants.sh /tmp/mut F /tmp/F.tsv tests/test_x.py [more pytest args]
+#
+# Resumes: mutants already in OUT are skipped. MUTMUT (default /tmp/mmvenv/bin/mutmut), PY (default
+# the project's .venv python). Lines marked `# pragma: no mutate` in the clone get no mutants.
+set -u
+D=$1; F=$2; OUT=$3; shift 3
+MUTMUT=${MUTMUT:-/tmp/mmvenv/bin/mutmut}
+PY=${PY:-$D/.venv/bin/python}
+cd "$D"
+ids=$(python3 -c "
+import sqlite3; c = sqlite3.connect('file:$D/.mutmut-cache?mode=ro', uri=True)
+print(' '.join(str(r[0]) for r in c.execute('select id from Mutant order by id')))")
+cp "$F" /tmp/mutants.orig
+for i in $ids; do
+  grep -q "^$i	" "$OUT" 2>/dev/null && continue
+  cp /tmp/mutants.orig "$F"
+  "$MUTMUT" apply "$i" > /dev/null 2>&1 || { printf '%s\tnull\n' "$i" >> "$OUT"; continue; }
+  # a same-size mutant written within the second of the original would otherwise run its bytecode
+  find "$D" -name __pycache__ -not -path "*/.venv/*" -exec rm -rf {} + 2>/dev/null
+  env PYTHONDONTWRITEBYTECODE=1 PYTHONPATH="$D" timeout 600 "$PY" -m pytest -q -x -p no:cacheprovider -o addopts= "$@" \
+    > /dev/null 2>&1
+  printf '%s\t%s\t%s\n' "$i" "$?" "$(diff /tmp/mutants.orig "$F" | grep '^>' | head -1 | cut -c3-200)" >> "$OUT"
+done
+cp /tmp/mutants.orig "$F"
+echo "killed $(awk -F'\t' '$2==1 || $2==2' "$OUT" | wc -l), survived $(awk -F'\t' '$2==0' "$OUT" | wc -l), null $(awk -F'\t' '$2=="null"' "$OUT" | wc -l)"

@@ -3,6 +3,7 @@ of RVO2 (early returns, Python lists), and two agents passing head-on."""
 
 import dataclasses
 import math
+from types import SimpleNamespace as NS
 
 import jax
 import jax.numpy as jnp
@@ -277,8 +278,6 @@ def _open_field(goal):
 
 @jax.jit
 def _orca_act(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid):
-    from types import SimpleNamespace as NS
-
     pol = orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS)
     sim = NS(humans=NS(xy=hxy, present=present), ep=NS(human_valid=valid))
     st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h}
@@ -436,14 +435,23 @@ def test_orca_policy_equals_the_numpy_rule_on_random_cases():
 
 @jax.jit
 def _falcon_act(field, pose, last, goal, hxy, prev_h, present, valid):
-    from types import SimpleNamespace as NS
-
     from envs.baselines.orca_falcon import orca_falcon
 
     pol = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS)
     sim = NS(humans=NS(xy=hxy, present=present), ep=NS(human_valid=valid))
     st2, a = pol.act(None, {"field": field, "prev_h": prev_h, "last": last}, {"pose": pose, "goal": goal}, sim)
     return a, st2["prev_h"], st2["last"]
+
+
+def _falcon_one(human=None, robot=(1.0, 3.2, 0.0), goal=(5.0, 3.2), field=None):
+    """The benchmark ORCA's action on one hand-made case: the robot after a forward step, one
+    person (xy, previous xy) or nobody; the empty room's field unless one is given."""
+    f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
+    g = np.float32(goal)
+    hxy, prev = (human if human else ((9.0, 9.0), (9.0, 9.0)))
+    present = jnp.array([human is not None, False, False])
+    return int(_falcon_act(f32(_open_field(g) if field is None else field), f32(robot), jnp.int32(1), f32(g),
+                           f32([hxy] * 3), f32([prev] * 3), present, jnp.ones(3, bool))[0])
 
 
 def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid):
@@ -510,36 +518,27 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     # a person 1 m ahead and 0.3 m to the left crossing at 0.2 m/step: walking left (+y), the blend
     # steers the robot right, behind them (its velocity minus theirs); walking right, left. A sign
     # error in the humans' velocity swaps the two
-    one = lambda vy: int(_falcon_act(f32(_open_field(np.float32([5.0, 3.2]))), f32([1.0, 3.2, 0.0]), jnp.int32(1),  # noqa: E731
-                                     f32([5.0, 3.2]), f32([[2.0, 3.5]] * 3), f32([[2.0, 3.5 - vy]] * 3),
-                                     jnp.array([True, False, False]), jnp.array([True] * 3))[0])
+    one = lambda vy: _falcon_one(((2.0, 3.5), (2.0, 3.5 - vy)))  # noqa: E731
     assert (one(0.2), one(-0.2)) == (3, 2)  # (RIGHT, LEFT)
     # the blend's reach, 2 m, inclusive: a person exactly 2 m ahead crossing at 0.3 m/step turns the
     # robot (right, behind them); 2.1 m ahead, the path alone (forward)
-    at = lambda x: int(_falcon_act(f32(_open_field(np.float32([5.0, 3.2]))), f32([1.0, 3.2, 0.0]), jnp.int32(1),  # noqa: E731
-                                   f32([5.0, 3.2]), f32([[x, 3.2]] * 3), f32([[x, 2.9]] * 3),
-                                   jnp.array([True, False, False]), jnp.array([True] * 3))[0])
+    at = lambda x: _falcon_one(((x, 3.2), (x, 2.9)))  # noqa: E731
     assert (at(3.0), at(3.1)) == (3, 1)
     # only people farther than the combined radius (0.6 m) count: one exactly 0.6 m ahead (1.6 - 1.0
     # is 0.6 in float32) crossing is ignored (forward); 0.7 m ahead, avoided
     assert (at(1.6), at(1.7)) == (1, 3)
     # the stop radius, 0.9 x success = 0.18 m, inclusive
     for gx, want in [(0.18, 0), (float(np.nextafter(np.float32(0.18), np.float32(1.0))), 1)]:
-        g = np.float32([gx, 3.2])
-        assert int(_falcon_act(f32(_open_field(g)), f32([0.0, 3.2, 0.0]), jnp.int32(1), f32(g), f32([[9.0, 9.0]] * 3),
-                               f32([[9.0, 9.0]] * 3), jnp.zeros(3, bool), jnp.ones(3, bool))[0]) == want
+        assert _falcon_one(robot=(0.0, 3.2, 0.0), goal=(gx, 3.2)) == want
     cut = _open_field(np.float32([5.0, 3.2]))
     cut[:, :20] = 1e6  # the robot's room unreachable: stop
-    assert int(_falcon_act(f32(cut), f32([1.0, 3.2, 0.0]), jnp.int32(1), f32([5.0, 3.2]), f32([[9.0, 9.0]] * 3),
-                           f32([[9.0, 9.0]] * 3), jnp.zeros(3, bool), jnp.ones(3, bool))[0]) == 0
+    assert _falcon_one(field=cut) == 0
 
 
 def test_both_orca_policies_start_from_the_first_observation():
     """init: the A* field on the true map inflated by the robot's radius (+0.1 m), and the first
     observation as the previous one (so the first step sees everyone standing still, the robot
     too); the benchmark's ORCA starts as after a stop (no forward velocity of its own)."""
-    from types import SimpleNamespace as NS
-
     from envs.baselines.astar import path_field
     from envs.baselines.orca_falcon import orca_falcon
 
@@ -578,8 +577,6 @@ def test_orca_make_reads_the_env_and_shares_avoidance_only_with_reacting_humans(
     robot's share of each avoidance: all of it when the humans ignore the robot (RVO2's
     responsibility 1), half when they react. Checked against direct constructions on the same
     random cases, on which the two shares choose different actions."""
-    from types import SimpleNamespace as NS
-
     def env(react):
         return NS(res=RES, cfg=NS(robot=NS(radius_m=R_ROBOT, forward_m=FWD, turn_deg=TURN), success_m=SUCCESS,
                                   humans=NS(radius_m=R_HUMAN, react_to_robot=react)))

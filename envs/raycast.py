@@ -31,7 +31,8 @@ def camera_rays(cam):
 
     Camera frame: x right, y down, z forward; pixel (u, v) has ray q = ((u - c_x)/f,
     (v - c_y)/f, 1), whose z-depth is 1 per unit of q. Tilted down by tau, q in the robot
-    frame (forward, left, up) is (cos tau + y sin tau, -x, -sin tau - y cos tau). With its
+    frame (forward, left, up) is R q = (cos tau - y sin tau, -x, -sin tau - y cos tau), R the
+    rotation pitching the optical axis down by tau (the paper's eq. 2). With its
     horizontal length l, a hit at horizontal distance t has z-depth t / l, and the ray gains
     height s = up / l per metre.
 
@@ -45,7 +46,7 @@ def camera_rays(cam):
     yv = (np.arange(cam.height, dtype=np.float64) - cy) / f
     tau = math.radians(cam.tilt_deg)
     x, y = np.meshgrid(xu, yv)  # [h, w]
-    fwd = math.cos(tau) + y * math.sin(tau)
+    fwd = math.cos(tau) - y * math.sin(tau)
     up = -math.sin(tau) - y * math.cos(tau)
     length = np.sqrt(fwd ** 2 + x ** 2)
     alpha = np.arctan2(-x, fwd)

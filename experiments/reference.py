@@ -66,9 +66,14 @@ class ReferencePolicy:
         v, u = np.mgrid[:c.cam_height, :c.cam_width]
         x, y = (u - cx) / f, (v - cy) / f
         z = np.asarray(depth, np.float64)
-        fwd = z * (math.cos(tau) + y * math.sin(tau))
-        left = -z * x
-        up = c.cam_height_m + z * (-math.sin(tau) - y * math.cos(tau))
+        # camera (right, down, forward) -> robot (forward, left, up) at zero tilt, then the pitch
+        # down by tau about the left axis (eq. 2's R_x), as matrices
+        axes = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+        pitch = np.array([[math.cos(tau), 0.0, math.sin(tau)], [0.0, 1.0, 0.0],
+                          [-math.sin(tau), 0.0, math.cos(tau)]])
+        q = np.stack([x, y, np.ones_like(x)], -1) * z[..., None]
+        fwd, left, up = np.moveaxis(q @ (pitch @ axes).T, -1, 0)
+        up = up + c.cam_height_m
         ch, sh = math.cos(pose[2]), math.sin(pose[2])
         wx = pose[0] + ch * fwd - sh * left
         wy = pose[1] + sh * fwd + ch * left

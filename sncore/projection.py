@@ -30,7 +30,7 @@ def depth_to_points(depth, pose, cfg):
     v = (np.arange(cfg.cam_height) - cy) / f
     x, y = np.meshgrid(u, v)  # [h, w] static
     z = depth
-    fwd = z * (math.cos(tau) + y * math.sin(tau))
+    fwd = z * (math.cos(tau) - y * math.sin(tau))  # R_x(tau) of eq. 2: a row below the axis looks nearer
     left = -z * x
     up = cfg.cam_height_m + z * (-math.sin(tau) - y * math.cos(tau))
     c, s = jnp.cos(pose[2]), jnp.sin(pose[2])

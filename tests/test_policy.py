@@ -62,7 +62,7 @@ def test_wall_lands_at_its_range_and_bearing(tilt, heading):
     xs_ = (np.arange(cam.width) - (cam.width - 1) / 2) / f
     ys_ = (np.arange(cam.height) - (cam.height - 1) / 2) / f
     tau = math.radians(tilt)
-    fov = np.abs(np.arctan2(xs_[None, :], math.cos(tau) + ys_[:, None] * math.sin(tau))).max()
+    fov = np.abs(np.arctan2(xs_[None, :], math.cos(tau) - ys_[:, None] * math.sin(tau))).max()
     assert np.all(np.abs(np.arctan2(y_m, x_m)) <= fov + 0.05)
     # and the reference projects the same cells
     ref = ReferencePolicy(cfg)

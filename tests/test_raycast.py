@@ -13,6 +13,15 @@ from envs.raycast import render_depth
 RES = 0.05
 
 
+def _robot_ray(x, y, tau):
+    """Pixel ray q = (x, y, 1) (camera: right, down, forward) in the robot frame (forward, left,
+    up): the axes swapped, then a rotation pitching the optical axis down by tau (a matrix)."""
+    axes = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
+    c, s = math.cos(tau), math.sin(tau)
+    pitch = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])  # (1, 0, 0) -> (cos, 0, -sin)
+    return pitch @ axes @ np.array([x, y, 1.0])
+
+
 def np_caster(cam, heights, res, pose, hxy, hvalid, hr, hh, step=0.002):
     """Independent reference: march every pixel's 3-D ray in small steps."""
     f = cam.focal_px
@@ -23,7 +32,7 @@ def np_caster(cam, heights, res, pose, hxy, hvalid, hr, hh, step=0.002):
     for v in range(cam.height):
         for u in range(cam.width):
             x, y = (u - cx) / f, (v - cy) / f
-            fw, left, up = math.cos(tau) + y * math.sin(tau), -x, -math.sin(tau) - y * math.cos(tau)
+            fw, left, up = _robot_ray(x, y, tau)
             c, s = math.cos(pose[2]), math.sin(pose[2])
             dx, dy = fw * c - left * s, fw * s + left * c  # world direction per unit z-depth
             lam = 0.0
@@ -76,6 +85,31 @@ def test_wall_ahead_gives_its_distance(heading):
     # every column sees a plane at z-depth `want` (z-depth, not ray length)
     v0 = 2
     assert np.allclose(d[v0], want, atol=1e-4)
+
+
+@pytest.mark.parametrize("tilt", [15.0, -20.0, 50.0])
+def test_tilted_camera_sees_a_wall_at_its_z_depth_closed_form(tilt):
+    """A tilted pinhole camera is the level one rotated: a wall 1.5 m ahead reads, in every pixel
+    that meets it before the floor, z-depth 1.475 / forward(R q) (R the pitch as a matrix), and the
+    floor h / -up(R q); a sheared camera (a row below the axis looking farther) fails this."""
+    cam = CameraConfig(width=16, height=12, tilt_deg=tilt)
+    hm = np.zeros((200, 200), np.float32)
+    hm[:, 130:] = 40.0  # a wall, tall enough that no upward pixel passes over it
+    pose = [5.0, 5.0, 0.0]  # cell 100: the wall's face is 29.5 cells = 1.475 m ahead
+    d = render(cam, hm, pose)
+    f = cam.focal_px
+    cx, cy = (cam.width - 1) / 2, (cam.height - 1) / 2
+    tau = math.radians(tilt)
+    walls = 0
+    for v in range(cam.height):
+        for u in range(cam.width):
+            fw, left, up = _robot_ray((u - cx) / f, (v - cy) / f, tau)
+            wall = 1.475 / fw
+            floor = cam.height_m / -up if up < 0 else np.inf
+            want = min(wall, floor)
+            walls += wall < floor
+            assert d[v, u] == pytest.approx(want if want <= cam.max_depth_m else 0.0, abs=2e-3), (v, u)
+    assert walls >= 16  # the wall is seen (at 50 degrees down only the top rows see it)
 
 
 @pytest.mark.parametrize("tilt", [0.0, 15.0])

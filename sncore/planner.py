@@ -45,10 +45,11 @@ def disk_mask(shape, centre, radius):
 def traversable(obstacles, agent, goal, dilation, goal_dilation, max_r: int):
     """(free, source) bool[H, W] for the Eikonal solve.
 
-    The goal is a disk of ``goal_dilation`` cells. Where that disk lies wholly inside the
-    inflated obstacles (an intermediate goal placed on a wall, say), the released planner
-    finds no path and stops; here the source snaps to the traversable cells nearest the goal
-    (within goal_dilation of the nearest one), so the robot still heads for it.
+    The sources are the traversable cells within ``goal_dilation`` cells of the goal, measured
+    beyond the traversable cell nearest it: d <= d_min + goal_dilation. With the goal's own cell
+    traversable (d_min = 0) that is the disk of ``goal_dilation`` cells; with the goal inside the
+    inflated obstacles (an intermediate goal placed on a wall, say) the disk moves out by d_min,
+    onto the free cells nearest the goal, where the released planner finds no path and stops.
     """
     H, W = obstacles.shape
     yy, xx = jnp.mgrid[:H, :W]
@@ -58,7 +59,7 @@ def traversable(obstacles, agent, goal, dilation, goal_dilation, max_r: int):
     g = jnp.round(goal)
     d = jnp.sqrt((xx - g[0]) ** 2 + (yy - g[1]) ** 2)
     d_min = jnp.min(jnp.where(free, d, jnp.inf))
-    source = free & (d <= jnp.maximum(goal_dilation, d_min + goal_dilation))
+    source = free & (d <= d_min + goal_dilation)
     return free, source
 
 

@@ -1,0 +1,136 @@
+"""sncore.planner's stages against NumPy rules written from their docstrings, on random small
+grids: the traversable map and the goal's sources, the sources of an unreachable goal, the
+short-term goal on the ring, and the disk mask."""
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from skimage.measure import label
+
+from sncore import planner
+from sncore.eikonal import UNREACHABLE
+
+H, W = 26, 30
+_traversable = jax.jit(planner.traversable, static_argnums=(5,))
+_stg = jax.jit(planner.short_term_goal, static_argnums=(2, 3))
+_snap = jax.jit(planner.snap_to_reachable)
+
+
+def _np_dilate(mask, r):
+    out = mask.copy()
+    for dy, dx in zip(*np.nonzero(np.ones((2 * 7 + 1,) * 2))):
+        dy, dx = dy - 7, dx - 7
+        if dy * dy + dx * dx <= r * r:
+            out |= np.roll(np.pad(mask, 7), (dy, dx), (0, 1))[7:7 + mask.shape[0], 7:7 + mask.shape[1]]
+    return out
+
+
+def _np_traversable(obst, agent, goal, dil, gdil):
+    yy, xx = np.mgrid[:H, :W]
+    free = ~_np_dilate(obst, dil)
+    ar, ac = round(agent[1]), round(agent[0])  # numpy rounds half to even, as jnp.round
+    free |= (np.abs(yy - ar) <= 1) & (np.abs(xx - ac) <= 1)
+    gr, gc = np.round(goal[1]), np.round(goal[0])
+    d = np.hypot(xx - gc, yy - gr)
+    # the goal's disk, moved out by the distance to the nearest free cell (0 when its cell is free)
+    return free, free & (d <= d[free].min() + gdil)
+
+
+def test_traversable_equals_the_numpy_rule_on_random_grids():
+    rng = np.random.default_rng(0)
+    snapped = 0
+    for i in range(60):
+        obst = rng.random((H, W)) < rng.uniform(0.0, 0.12)
+        if i % 4 == 0:
+            obst[8:20, 10:24] = True  # a block the goal may sit in
+        agent = rng.uniform(0, [W - 1, H - 1])
+        goal = rng.uniform(0, [W - 1, H - 1]) if i % 4 else np.array([17.0, 14.0]) + rng.uniform(-2, 2, 2)
+        dil, gdil = float(rng.integers(0, 4)), float(rng.uniform(0.5, 3.0))
+        free, src = (np.asarray(a) for a in _traversable(jnp.asarray(obst), jnp.asarray(agent, jnp.float32),
+                                                          jnp.asarray(goal, jnp.float32), jnp.float32(dil),
+                                                          jnp.float32(gdil), 4))
+        wf, ws = _np_traversable(obst, agent, goal, dil, gdil)
+        np.testing.assert_array_equal(free, wf)
+        np.testing.assert_array_equal(src, ws)
+        gr, gc = (int(v) for v in np.round(goal[::-1]))
+        snapped += not wf[gr, gc]
+    assert snapped >= 5  # goals inside the inflated obstacles
+
+
+def test_snap_to_reachable_equals_the_nearest_cells_of_the_agents_component():
+    rng = np.random.default_rng(1)
+    for i in range(30):
+        free = rng.random((H, W)) > 0.3
+        free[:, 14] = False  # a wall: the far side cut off (where no gap is left)
+        if i % 2:
+            free[rng.integers(0, H), 14] = True  # a door
+        agent = np.array([rng.integers(0, 14), rng.integers(0, H)], float)
+        free[int(agent[1]), int(agent[0])] = True
+        goal = rng.uniform(0, [W - 1, H - 1])
+        gdil = float(rng.uniform(0.5, 2.5))
+        got = np.asarray(_snap(jnp.asarray(free), jnp.asarray(agent, jnp.float32), jnp.asarray(goal, jnp.float32),
+                               jnp.float32(gdil), jnp.bool_(True)))
+        lab = label(free, connectivity=1)  # the solver's 4-neighbour connectivity
+        reach = lab == lab[int(agent[1]), int(agent[0])]
+        yy, xx = np.mgrid[:H, :W]
+        d = np.hypot(xx - np.round(goal[0]), yy - np.round(goal[1]))
+        np.testing.assert_array_equal(got, reach & (d <= d[reach].min() + gdil))
+    # disabled: no solve, only the agent's own cell is reached
+    got = np.asarray(_snap(jnp.asarray(free), jnp.asarray(agent, jnp.float32), jnp.asarray(goal, jnp.float32),
+                           jnp.float32(gdil), jnp.bool_(False)))
+    assert got.sum() == 1 and got[int(agent[1]), int(agent[0])]
+
+
+def _np_stg(field, agent, inner, outer):
+    ar, ac = int(np.round(agent[1])), int(np.round(agent[0]))
+    here = field[min(max(ar, 0), H - 1), min(max(ac, 0), W - 1)]
+    best, best_v = None, np.inf
+    R = int(math.ceil(outer))
+    for dy in range(-R, R + 1):  # row-major over the ring's offsets: ties go to the first, as argmin
+        for dx in range(-R, R + 1):
+            dist = math.hypot(dy, dx)
+            if not inner <= dist <= outer:
+                continue
+            r, c = ar + dy, ac + dx
+            if not (0 <= r < H and 0 <= c < W):
+                continue
+            v = field[r, c]
+            if here - v > 1.5 * dist or v >= 0.5 * UNREACHABLE:
+                continue
+            if v < best_v:
+                best, best_v = (c, r), v
+    ok = here < 0.5 * UNREACHABLE and best is not None
+    return best, ok
+
+
+@pytest.mark.parametrize("inner,outer", [(4.0, 5.0), (2.0, 3.5), (1.0, 1.0)])
+def test_short_term_goal_equals_a_brute_force_over_the_ring(inner, outer):
+    rng = np.random.default_rng(int(outer * 10))
+    oks = 0
+    for i in range(80):
+        field = rng.uniform(0, 40, (H, W)).astype(np.float32).round(1)  # ties occur
+        field[rng.random((H, W)) < 0.2] = UNREACHABLE
+        if i % 5 == 0:  # a leak: a ring cell far lower than its distance allows
+            field[rng.integers(0, H), rng.integers(0, W)] = -100.0
+        agent = rng.uniform(-1, [W, H])  # near and past the edges too
+        if i % 7 == 0:
+            field[int(np.clip(np.round(agent[1]), 0, H - 1)), int(np.clip(np.round(agent[0]), 0, W - 1))] = UNREACHABLE
+        stg, ok = _stg(jnp.asarray(field), jnp.asarray(agent, jnp.float32), inner, outer)
+        want, wok = _np_stg(field, agent, inner, outer)
+        assert bool(ok) == wok, i
+        oks += wok
+        if want is not None:
+            assert tuple(np.asarray(stg).astype(int)) == want, i
+    assert 20 <= oks < 80
+
+
+def test_disk_mask_is_the_closed_disk():
+    for centre, r in [((5.0, 7.0), 3.0), ((5.4, 6.6), 2.5), ((0.0, 0.0), 4.0), ((9.0, 3.0), 0.0)]:
+        got = np.asarray(planner.disk_mask((12, 10), jnp.asarray(centre), jnp.float32(r)))
+        yy, xx = np.mgrid[:12, :10]
+        want = (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= r * r
+        np.testing.assert_array_equal(got, want)
+        assert got.sum() == want.sum() > 0 or r == 0.0

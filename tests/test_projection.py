@@ -174,16 +174,25 @@ def test_merge_frame_equals_the_numpy_rules():
 
 
 def test_patch_holds_every_point_the_camera_can_return():
-    """patch_cells: the square around the robot's cell reaches farther than any pixel at
-    depth_max (the widest corner ray, any heading), for several cameras and resolutions."""
+    """patch_cells: every pixel's point at depth_max, from any heading and any position of the robot
+    inside its cell, rounds to a cell of the patch around the robot's cell (rows and columns
+    A - P // 2 .. A - P // 2 + P - 1), for several cameras and resolutions, among them the
+    released 160 x 120 camera tilted up until its top corners look level (the widest reach)."""
+    def level_top(w, h, fov):  # the tilt at which the top row's rays are horizontal
+        f = 0.5 * w / math.tan(math.radians(fov) / 2)
+        return -math.degrees(math.atan((h - 1) / 2 / f))
+
     for w, h, fov, res, tilt in [(12, 9, 79.0, 0.05, 0.0), (80, 60, 79.0, 0.05, 0.0), (32, 8, 120.0, 0.1, 0.0),
-                                 (16, 16, 40.0, 0.02, 0.0), (12, 30, 60.0, 0.05, -45.0)]:
+                                 (16, 16, 40.0, 0.02, 0.0), (12, 30, 60.0, 0.05, 45.0),
+                                 (160, 120, 79.0, 0.05, level_top(160, 120, 79.0)),
+                                 (160, 120, 79.0, 0.05, -level_top(160, 120, 79.0))]:
         cfg = PolicyConfig.for_camera(CameraConfig(width=w, height=h, hfov_deg=fov, tilt_deg=tilt), map_cells=2048,
                                       window_cells=64, resolution_m=res)
-        depth = jnp.full((h, w), cfg.depth_max_m, jnp.float32)
-        reach = 0.0
-        for heading in np.linspace(-math.pi, math.pi, 17):
-            pts, _ = projection.depth_to_points(depth, jnp.asarray([0.0, 0.0, heading], jnp.float32), cfg)
-            reach = max(reach, np.abs(np.asarray(pts)[:, :2]).max() / res)  # cells along an axis
         P = projection.patch_cells(cfg)
-        assert P // 2 >= math.ceil(reach) + 1, (w, h, fov, res, tilt)  # the rounded cell stays inside
+        depth = jnp.full((h, w), cfg.depth_max_m, jnp.float32)
+        for heading in np.linspace(-math.pi, math.pi, 33):
+            pts, _ = projection.depth_to_points(depth, jnp.asarray([0.0, 0.0, heading], jnp.float32), cfg)
+            off = np.asarray(pts, np.float64)[:, :2] / res  # cells from the robot
+            for sub in (-0.49, 0.0, 0.49):  # the robot anywhere in its cell
+                cells = np.round(sub + off)  # the robot's cell is 0
+                assert cells.min() >= -(P // 2) and cells.max() <= P - 1 - P // 2, (w, h, tilt, heading, sub)

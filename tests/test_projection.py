@@ -125,27 +125,30 @@ def test_height_band_edges():
 
 def test_patch_update_equals_the_whole_map_merge():
     """update_static_map touches only the patch the camera reaches; the result equals merging the
-    whole-map projection, with either clearing rule, near the map's edge too."""
+    whole-map projection, with either clearing rule: near the start, and at each of the map's four
+    edges facing it (the patch clipped there, points landing on the edge's cells)."""
     cfg = _cfg(max_depth=2.0, map_cells=200, window_cells=64)
-    assert projection.patch_cells(cfg) < cfg.map_cells - 40  # a patch, not the whole map
+    M, P = cfg.map_cells, projection.patch_cells(cfg)
+    assert P < M - 40  # a patch, not the whole map
     rng = np.random.default_rng(11)
     start = jnp.asarray([0.3, -0.2, 0.4], jnp.float32)
-    P, clipped = projection.patch_cells(cfg), 0
-    for i in range(6):
-        old = rng.random((cfg.map_cells, cfg.map_cells)) < 0.2
+    # (map col, row, map heading): three near the start, then each edge, facing it
+    poses = [(100.3, 99.6, 0.5), (120.0, 70.2, 2.0), (75.4, 130.0, -2.5),
+             (14.2, 100.0, math.pi), (185.6, 100.0, 0.0), (100.0, 14.3, -math.pi / 2), (100.0, 185.7, math.pi / 2)]
+    for i, (col, row, h_map) in enumerate(poses):
+        old = rng.random((M, M)) < 0.2
         depth = rng.uniform(0.3, 2.3, (cfg.cam_height, cfg.cam_width)).astype(np.float32)
         depth[rng.random(depth.shape) < 0.1] = 0.0  # no return
-        # the robot 0-3.5 m from the start: the patch is clipped at the map's edge for the far ones
-        d = 3.5 * i / 5
-        pose = jnp.asarray([0.3 + d * math.cos(0.4 + i), -0.2 + d * math.sin(0.4 + i), rng.uniform(-3, 3)], jnp.float32)
-        agent = np.round(np.asarray(coords.world_to_map(pose[:2], start, cfg)))
-        clipped += bool(np.any((agent - P // 2 < 0) | (agent - P // 2 > cfg.map_cells - P)))
+        xy = coords.map_to_world(jnp.asarray([col, row], jnp.float32), start, cfg)
+        pose = jnp.asarray([xy[0], xy[1], h_map + start[2]], jnp.float32)
+        obst, floor = (np.asarray(a) for a in projection.project_depth(jnp.asarray(depth), pose, start, cfg))
+        if i >= 3:  # the patch is clipped at the edge it faces, and the edge's own cells are hit
+            edge = [(obst | floor)[:, 0], (obst | floor)[:, -1], (obst | floor)[0], (obst | floor)[-1]][i - 3]
+            assert edge.any(), i
         for released in (False, True):
             got = np.asarray(projection.update_static_map(jnp.asarray(old), jnp.asarray(depth), pose, start, cfg,
                                                           jnp.bool_(released)))
-            obst, floor = (np.asarray(a) for a in projection.project_depth(jnp.asarray(depth), pose, start, cfg))
-            np.testing.assert_array_equal(got, _np_merge(old, obst, floor, released))
-    assert 0 < clipped < 6  # patches clipped at the map's edge and patches inside it
+            np.testing.assert_array_equal(got, _np_merge(old, obst, floor, released), err_msg=str(i))
 
 
 def _np_merge(old, obst, floor, released):

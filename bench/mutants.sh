@@ -18,16 +18,16 @@ cd "$D"
 ids=$(python3 -c "
 import sqlite3; c = sqlite3.connect('file:$D/.mutmut-cache?mode=ro', uri=True)
 print(' '.join(str(r[0]) for r in c.execute('select id from Mutant order by id')))")
-cp "$F" /tmp/mutants.orig
+cp "$F" "$OUT.orig"
 for i in $ids; do
   grep -q "^$i	" "$OUT" 2>/dev/null && continue
-  cp /tmp/mutants.orig "$F"
+  cp "$OUT.orig" "$F"
   "$MUTMUT" apply "$i" > /dev/null 2>&1 || { printf '%s\tnull\n' "$i" >> "$OUT"; continue; }
   # a same-size mutant written within the second of the original would otherwise run its bytecode
   find "$D" -name __pycache__ -not -path "*/.venv/*" -exec rm -rf {} + 2>/dev/null
   env PYTHONDONTWRITEBYTECODE=1 PYTHONPATH="$D" timeout 600 "$PY" -m pytest -q -x -p no:cacheprovider -o addopts= "$@" \
     > /dev/null 2>&1
-  printf '%s\t%s\t%s\n' "$i" "$?" "$(diff /tmp/mutants.orig "$F" | grep '^>' | head -1 | cut -c3-200)" >> "$OUT"
+  printf '%s\t%s\t%s\n' "$i" "$?" "$(diff "$OUT.orig" "$F" | grep '^>' | head -1 | cut -c3-200)" >> "$OUT"
 done
-cp /tmp/mutants.orig "$F"
+cp "$OUT.orig" "$F"
 echo "killed $(awk -F'\t' '$2==1 || $2==2' "$OUT" | wc -l), survived $(awk -F'\t' '$2==0' "$OUT" | wc -l), null $(awk -F'\t' '$2=="null"' "$OUT" | wc -l)"

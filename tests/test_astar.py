@@ -63,6 +63,8 @@ def test_astar_act_equals_the_numpy_rule_on_random_cases(forced, turn_deg):
     for i in range(300):
         goal = rng.uniform(0.2, (N - 1) * RES - 0.2, 2)
         field = (np.hypot(xx - goal[0] / RES, yy - goal[1] / RES) + rng.uniform(0, 3, (N, N))).astype(np.float32)
+        if i % 2:  # whole cells: many equal neighbours, so the descent's order of ties decides
+            field = np.maximum(np.abs(xx - round(goal[0] / RES)), np.abs(yy - round(goal[1] / RES))).astype(np.float32)
         goal_field = field.copy()
         if i % 10 == 0:  # cut off
             goal_field[:] = 1e6
@@ -112,6 +114,9 @@ def test_path_field_keeps_the_radius_plus_margin_and_falls_back_where_that_close
         np.testing.assert_array_equal(f[~reach], goal_field[~reach] + np.float32(1e4))
         door_open = bool(reach[20, 5])
         assert door_open == (0.3 - 1.4143 * RES >= radius + extra), (radius, extra)
+    # the ORCA baselines call it without a margin: the default is the documented 0.1 m
+    np.testing.assert_array_equal(np.asarray(A.path_field(sim, RES, 0.15)), np.asarray(A.path_field(sim, RES, 0.15, 0.1)))
+    assert not np.array_equal(np.asarray(A.path_field(sim, RES, 0.15)), np.asarray(A.path_field(sim, RES, 0.15, 0.0)))
     # the inflation's edge exactly: the least float32 clearance the float32 test admits is walkable
     # (reached: a geodesic value), the one below it is not (the raised plain field)
     c, t = np.float32(1.4143 * RES), np.float32(0.25 + 0.1)

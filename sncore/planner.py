@@ -3,7 +3,8 @@
 All in local-window cells, positions as (col, row). The traversable map is
 not dilate(obstacles, disk(dilation)); the robot's own 3 x 3 cells are kept traversable so
 that an obstacle stamped over it does not cut it off; the goal cells (a disk of
-goal_dilation) are the sources, snapped to the nearest traversable cells when they have none.
+goal_dilation) are the sources, moved out onto the nearest traversable cells when the goal's
+own cell is blocked.
 """
 
 from __future__ import annotations

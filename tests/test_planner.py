@@ -48,7 +48,8 @@ def test_traversable_equals_the_numpy_rule_on_random_grids():
             obst[8:20, 10:24] = True  # a block the goal may sit in
         agent = rng.uniform(0, [W - 1, H - 1])
         goal = rng.uniform(0, [W - 1, H - 1]) if i % 4 else np.array([17.0, 14.0]) + rng.uniform(-2, 2, 2)
-        dil, gdil = float(rng.integers(0, 4)), float(rng.uniform(0.5, 3.0))
+        # whole-cell dilations (the default 2.0) put cells exactly on the disk's edge (inclusive)
+        dil, gdil = float(rng.integers(0, 4)), float(rng.integers(1, 4) if i % 2 else rng.uniform(0.5, 3.0))
         free, src = (np.asarray(a) for a in _traversable(jnp.asarray(obst), jnp.asarray(agent, jnp.float32),
                                                           jnp.asarray(goal, jnp.float32), jnp.float32(dil),
                                                           jnp.float32(gdil), 4))
@@ -70,7 +71,7 @@ def test_snap_to_reachable_equals_the_nearest_cells_of_the_agents_component():
         agent = np.array([rng.integers(0, 14), rng.integers(0, H)], float)
         free[int(agent[1]), int(agent[0])] = True
         goal = rng.uniform(0, [W - 1, H - 1])
-        gdil = float(rng.uniform(0.5, 2.5))
+        gdil = float(rng.integers(1, 3) if i % 2 == 0 else rng.uniform(0.5, 2.5))
         got = np.asarray(_snap(jnp.asarray(free), jnp.asarray(agent, jnp.float32), jnp.asarray(goal, jnp.float32),
                                jnp.float32(gdil), jnp.bool_(True)))
         lab = label(free, connectivity=1)  # the solver's 4-neighbour connectivity

@@ -160,3 +160,21 @@ def test_make_reads_the_robot_the_tolerance_and_forced_forward_from_the_env():
     assert not np.array_equal(got, np.asarray(A.path_field(sim2, RES, 0.25, 0.1)))
     st0 = A.make(env(0.0, False)).init(None, obs, sim2)
     assert int(st0["last"]) == STOP and int(st0["alt"]) == 0
+
+
+def test_path_target_defaults_to_0_4_m_and_looks_at_least_one_cell_ahead():
+    """The ORCA baselines call path_target without a lookahead: 0.4 m (4 cells here) down the
+    path, the goal itself within 0.8 m; a lookahead under half a cell still looks one cell ahead."""
+    yy, xx = np.mgrid[:N, :N]
+    field = jnp.asarray(np.hypot(xx - 35, yy - 20).astype(np.float32))
+    goal = jnp.asarray([3.5, 2.0])
+    for x, want in [(1.0, (1.4, 2.0)), (2.2, (2.6, 2.0)), (2.75, (3.5, 2.0))]:  # 0.75 m from the goal: the goal
+        pose = jnp.asarray([x, 2.0, 0.0])
+        stg, cut = A.path_target(field, pose, goal, RES)
+        np.testing.assert_allclose(np.asarray(stg), want, atol=1e-6)
+        np.testing.assert_array_equal(np.asarray(stg), np.asarray(A.path_target(field, pose, goal, RES, 0.4)[0]))
+        assert not bool(cut)
+    stg, _ = A.path_target(field, jnp.asarray([1.0, 2.0, 0.0]), goal, RES, 0.03)
+    np.testing.assert_allclose(np.asarray(stg), [1.1, 2.0], atol=1e-6)
+    cut_field = field.at[20, 10].set(1e6 + 1e4)  # path_field's value for a cut-off cell
+    assert bool(A.path_target(cut_field, jnp.asarray([1.0, 2.0, 0.0]), goal, RES)[1])

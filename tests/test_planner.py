@@ -117,6 +117,11 @@ def test_short_term_goal_equals_a_brute_force_over_the_ring(inner, outer):
         if i % 5 == 0:  # a leak: a ring cell far lower than its distance allows
             field[rng.integers(0, H), rng.integers(0, W)] = -100.0
         agent = rng.uniform(-1, [W, H])  # near and past the edges too
+        if i % 4 == 1:  # whole-cell distances to a point straight above or below the agent: equal
+            # values on both sides of its column, so the ring's order decides between mirror cells
+            ac, ar = int(np.clip(np.round(agent[0]), 0, W - 1)), int(np.clip(np.round(agent[1]), 0, H - 1))
+            yy, xx = np.mgrid[:H, :W]
+            field = np.round(np.hypot(xx - ac, yy - (ar + rng.choice([-12, 12])))).astype(np.float32)
         if i % 7 == 0:
             field[int(np.clip(np.round(agent[1]), 0, H - 1)), int(np.clip(np.round(agent[0]), 0, W - 1))] = UNREACHABLE
         stg, ok = _stg(jnp.asarray(field), jnp.asarray(agent, jnp.float32), inner, outer)

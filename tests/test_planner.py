@@ -140,3 +140,27 @@ def test_disk_mask_is_the_closed_disk():
         want = (xx - centre[0]) ** 2 + (yy - centre[1]) ** 2 <= r * r
         np.testing.assert_array_equal(got, want)
         assert got.sum() == want.sum() > 0 or r == 0.0
+
+
+def test_choose_action_equals_the_rule_from_anywhere():
+    """Forward when the bearing to the target is within turn_deg of the heading, else a turn
+    toward it (left = counter-clockwise); stop at the goal or without a path. Agents and targets
+    anywhere (not on the diagonal, where a swapped coordinate would pass)."""
+    act = jax.jit(planner.choose_action, static_argnums=(5,))
+    rng = np.random.default_rng(4)
+    seen = set()
+    for i in range(200):
+        agent, target = rng.uniform(0, 60, 2), rng.uniform(0, 60, 2)
+        heading = rng.uniform(-2 * math.pi, 2 * math.pi)
+        at_goal, has_path = bool(rng.random() < 0.1), bool(rng.random() > 0.1)
+        turn = float(rng.choice([15.0, 4.77]))
+        err = math.remainder(math.atan2(target[1] - agent[1], target[0] - agent[0]) - heading, 2 * math.pi)
+        if abs(abs(err) - math.radians(turn)) < 1e-4 or abs(abs(err) - math.pi) < 1e-4:
+            continue
+        want = (planner.STOP if at_goal or not has_path else planner.FORWARD if abs(err) <= math.radians(turn)
+                else planner.LEFT if err > 0 else planner.RIGHT)
+        got = act(jnp.asarray(agent, jnp.float32), jnp.float32(heading), jnp.asarray(target, jnp.float32),
+                  jnp.bool_(at_goal), jnp.bool_(has_path), turn)
+        assert int(got) == want, i
+        seen.add(want)
+    assert seen == {planner.STOP, planner.FORWARD, planner.LEFT, planner.RIGHT}

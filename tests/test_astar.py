@@ -160,6 +160,8 @@ def test_make_reads_the_robot_the_tolerance_and_forced_forward_from_the_env():
     assert not np.array_equal(got, np.asarray(A.path_field(sim2, RES, 0.25, 0.1)))
     st0 = A.make(env(0.0, False)).init(None, obs, sim2)
     assert int(st0["last"]) == STOP and int(st0["alt"]) == 0
+    # human-blind on the true map: no depth image (the pool renders none for it)
+    assert not A.make(env(0.0, False)).reads_depth and not A.astar(RES).reads_depth
 
 
 def test_path_target_defaults_to_0_4_m_and_looks_at_least_one_cell_ahead():

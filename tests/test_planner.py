@@ -171,18 +171,21 @@ def test_trace_path_is_the_steepest_descent():
     among equal ones, the cell itself included), from the agent's rounded cell."""
     rng = np.random.default_rng(6)
     yy, xx = np.mgrid[:H, :W]
-    for i in range(10):
-        g = rng.integers(0, [H, W])
+    corners = [(H - 1, W - 1), (0, 0), (H - 1, 0), (0, W - 1)]  # paths that end on the grid's edges
+    for i in range(14):
+        g = np.array(corners[i - 10]) if i >= 10 else rng.integers(0, [H, W])
         field = np.hypot(xx - g[1], yy - g[0]).astype(np.float32)
         if i % 2:
             field = np.round(field + rng.uniform(0, 2, (H, W))).astype(np.float32)  # ties and plateaus
-        agent = rng.uniform(0, [W - 1, H - 1])
-        got = np.asarray(planner.trace_path(jnp.asarray(field), jnp.asarray(agent, jnp.float32), 12))
+        agent = rng.uniform(0, [W - 1, H - 1]) if i < 10 else np.array([W - 1 - g[1], H - 1 - g[0]]) * 0.7
+        got = np.asarray(planner.trace_path(jnp.asarray(field), jnp.asarray(agent, jnp.float32), 30))
         r, c = int(np.round(agent[1])), int(np.round(agent[0]))
         want = []
-        for _ in range(12):
+        for _ in range(30):
             nb = [(field[min(max(r + dr, 0), H - 1), min(max(c + dc, 0), W - 1)], min(max(r + dr, 0), H - 1),
                    min(max(c + dc, 0), W - 1)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
             _, r, c = min(nb, key=lambda t: t[0])
             want.append((c, r))
-        assert got.shape == (12, 2) and [tuple(p) for p in got.tolist()] == want, i
+        assert got.shape == (30, 2) and [tuple(p) for p in got.tolist()] == want, i
+    # the policy draws the default 40 cells
+    assert planner.trace_path(jnp.asarray(field), jnp.asarray(agent, jnp.float32)).shape == (40, 2)

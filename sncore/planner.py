@@ -50,7 +50,7 @@ def traversable(obstacles, agent, goal, dilation, goal_dilation, max_r: int):
     beyond the traversable cell nearest it: d <= d_min + goal_dilation. With the goal's own cell
     traversable (d_min = 0) that is the disk of ``goal_dilation`` cells; with the goal inside the
     inflated obstacles (an intermediate goal placed on a wall, say) the disk moves out by d_min,
-    onto the free cells nearest the goal, where the released planner finds no path and stops.
+    onto the free cells nearest the goal (the released planner finds no path there and stops).
     """
     H, W = obstacles.shape
     yy, xx = jnp.mgrid[:H, :W]

@@ -1,0 +1,323 @@
+"""The waypoint walkers (``envs.humans.step_humans`` and ``init_humans``) on hand-built episodes
+without an environment: every counted duration (the pause at a waypoint, the stand-off that gives a
+waypoint up, the turn in place) to the step, the arrival radius and the keep-apart rules at their
+edges, the stand draws' range and spread, waiting for the robot, both route endings, and the
+replayed pedestrians. Tiny shapes (3 humans, a 4.8 m open square): each configuration compiles in
+seconds."""
+
+import functools
+import math
+from typing import NamedTuple
+from types import SimpleNamespace as NS
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from envs.config import HumanConfig, RobotConfig
+from envs.geometry import clearance
+from envs.humans import HumanState, init_humans, replay_humans, step_humans
+
+RES = 0.05
+F = 2  # coarse route cells of 0.1 m
+CELL = F * RES
+G = 48  # coarse cells per side: a 4.8 m square
+N, K = 3, 3
+T = 40  # steps per rollout
+FAR = (-9.0, -9.0)  # a robot nobody meets
+
+_occ = np.zeros((G * F, G * F), bool)
+_occ[0] = _occ[-1] = _occ[:, 0] = _occ[:, -1] = True
+CLEAR = clearance(jnp.asarray(_occ), RES)
+
+
+class Ep(NamedTuple):  # the Episode fields the walkers read (a pytree: passed into jit)
+    human_valid: jax.Array
+    human_wp: jax.Array
+    human_fields: jax.Array
+    human_speed: jax.Array
+    clear_m: jax.Array
+
+
+def _field(p):
+    """Euclidean distance (coarse cells) to the coarse cell of p (m): an open floor's route field."""
+    rr, cc = np.mgrid[0:G, 0:G]
+    return np.hypot(rr - round(p[1] / CELL), cc - round(p[0] / CELL)).astype(np.float32)
+
+
+def _episode(routes, speed=0.09, valid=None):
+    """routes[i]: K waypoints (m) of human i, the first its start; missing humans are invalid."""
+    wp = np.full((N, K, 2), 4.0, np.float32)
+    fields = np.zeros((N, K, G, G), np.float32)
+    for i, r in enumerate(routes):
+        wp[i] = r
+        for k in range(K):
+            fields[i, k] = _field(r[k])
+    v = np.arange(N) < len(routes) if valid is None else np.asarray(valid)
+    sp = np.broadcast_to(np.asarray(speed, np.float32), (N,))
+    return Ep(human_valid=jnp.asarray(v), human_wp=jnp.asarray(wp), human_fields=jnp.asarray(fields),
+              human_speed=jnp.asarray(sp, jnp.float32), clear_m=CLEAR)
+
+
+def _state(ep, heading=None, stand=0, target=1, finished=False, xy=None):
+    wp = np.asarray(ep.human_wp)
+    d = wp[:, 1] - wp[:, 0]
+    hd = np.arctan2(d[:, 1], d[:, 0]) if heading is None else np.broadcast_to(heading, (N,))
+    return HumanState(xy=jnp.asarray(wp[:, 0] if xy is None else xy, jnp.float32),
+                      heading=jnp.asarray(hd, jnp.float32),
+                      target=jnp.broadcast_to(jnp.asarray(target, jnp.int32), (N,)),
+                      stand=jnp.broadcast_to(jnp.asarray(stand, jnp.int32), (N,)),
+                      waited=jnp.zeros(N, jnp.int32), finished=jnp.broadcast_to(jnp.asarray(finished), (N,)),
+                      present=ep.human_valid, vel=jnp.zeros((N, 2), jnp.float32))
+
+
+@functools.lru_cache(maxsize=None)
+def _roller(hc, robot_seen=True):
+    cfg = NS(humans=hc, robot=RobotConfig())
+
+    def roll(ep, hs, robot):
+        def body(hs, k):
+            hs = step_humans(k, hs, ep, robot, cfg, RES, F, robot_seen=robot_seen)
+            return hs, (hs.xy, hs.heading, hs.target, hs.stand, hs.waited, hs.finished)
+        return jax.lax.scan(body, hs, jax.random.split(jax.random.PRNGKey(3), T))[1]
+
+    return jax.jit(roll)
+
+
+def _roll(hc, ep, hs, robot=FAR, robot_seen=True):
+    xy, hd, tgt, stand, waited, fin = _roller(hc, robot_seen)(ep, hs, jnp.asarray(robot, jnp.float32))
+    start = np.asarray(hs.xy)[None]
+    moves = np.linalg.norm(np.diff(np.concatenate([start, np.asarray(xy)]), axis=0), axis=-1)  # [T, N]
+    return NS(xy=np.asarray(xy), heading=np.asarray(hd), target=np.asarray(tgt), stand=np.asarray(stand),
+              waited=np.asarray(waited), finished=np.asarray(fin), moves=moves)
+
+
+INSTANT = dict(turn_deg=0.0)  # heading follows the motion: no turning in place
+
+
+@pytest.mark.parametrize("pause", [0, 3])
+def test_walker_steps_its_speed_pauses_exactly_at_a_waypoint_then_walks_on(pause):
+    hc = HumanConfig(stand_min_steps=pause, stand_max_steps=pause, **INSTANT)
+    ep = _episode([((0.6, 1.0), (2.6, 1.0), (2.6, 3.6))])
+    r = _roll(hc, ep, _state(ep))
+    m = r.moves[:, 0]
+    # within 0.15 m of (2.6, 1.0) after ceil(1.85 / 0.09) = 21 steps of 0.09 m along y = 1
+    arrive = math.ceil((2.0 - 0.15) / 0.09)
+    np.testing.assert_allclose(m[:arrive], 0.09, atol=2e-6)
+    np.testing.assert_allclose(r.xy[arrive - 1, 0], [0.6 + arrive * 0.09, 1.0], atol=1e-5)
+    assert np.all(r.target[:arrive - 1, 0] == 1) and r.target[arrive - 1, 0] == 2
+    assert r.stand[arrive - 1, 0] == pause
+    # it stands exactly `pause` steps, then walks on toward (2.6, 3.6) at its speed
+    assert np.all(m[arrive:arrive + pause] == 0.0), m[arrive - 1:arrive + pause + 2]
+    assert m[arrive + pause] > 0.05
+    nxt = r.xy[arrive + pause + 1:, 0]
+    assert np.all(np.diff(nxt[:, 1]) > 0.05)  # now walking up, toward the second waypoint
+    assert r.heading[-1, 0] == pytest.approx(math.atan2(3.6 - r.xy[-2, 0, 1], 2.6 - r.xy[-2, 0, 0]), abs=0.3)
+
+
+def test_the_first_pause_is_drawn_at_the_start_and_the_invalid_never_move():
+    hc = HumanConfig(stand_min_steps=3, stand_max_steps=3, **INSTANT)
+    ep = _episode([((0.6, 1.0), (2.6, 1.0), (2.6, 3.6)), ((0.6, 2.0), (3.6, 2.0), (3.6, 4.0))],
+                  valid=[True, False, False])
+    hs = init_humans(jax.random.PRNGKey(0), ep, NS(humans=hc))
+    assert np.all(np.asarray(hs.stand) == 3) and np.all(np.asarray(hs.target) == 1)
+    np.testing.assert_allclose(np.asarray(hs.heading)[:2], [0.0, 0.0], atol=1e-7)
+    r = _roll(hc, ep, hs)
+    assert np.all(r.moves[:3, 0] == 0.0) and r.moves[3, 0] == pytest.approx(0.09, abs=2e-6)
+    assert np.all(r.moves[:, 1:] == 0.0)  # human 1 has a route but is not in the episode
+
+
+def test_init_heads_each_human_at_its_first_waypoint():
+    ep = _episode([((1.0, 1.0), (1.0, 3.0), (3.0, 3.0)), ((3.0, 3.0), (1.0, 1.0), (3.0, 1.0)),
+                   ((2.0, 2.0), (1.0, 2.0), (3.0, 2.0))])
+    hs = init_humans(jax.random.PRNGKey(0), ep, NS(humans=HumanConfig()))
+    np.testing.assert_allclose(np.asarray(hs.heading), [math.pi / 2, -3 * math.pi / 4, math.pi], atol=1e-6)
+    np.testing.assert_array_equal(np.asarray(hs.xy), np.asarray(ep.human_wp[:, 0]))
+
+
+def test_stand_draws_cover_their_range_uniformly(lo=2, hi=6):
+    """At the start (init_humans) and at each arrival (step_humans) a pause is uniform on
+    [lo, hi] steps, both ends included."""
+    hc = HumanConfig(stand_min_steps=lo, stand_max_steps=hi, **INSTANT)
+    cfg = NS(humans=hc, robot=RobotConfig())
+    # three humans 0.1 m from their first waypoint, standing still (speed 0): they arrive at once
+    ep = _episode([((1.0 + i, 1.0), (1.1 + i, 1.0), (1.1 + i, 3.0)) for i in range(3)], speed=0.0)
+    keys = jax.random.split(jax.random.PRNGKey(7), 2000)
+    at_start = jax.jit(jax.vmap(lambda k: init_humans(k, ep, cfg).stand))(keys)
+    hs = _state(ep)
+    at_arrival = jax.jit(jax.vmap(lambda k: step_humans(k, hs, ep, jnp.asarray(FAR), cfg, RES, F).stand))(keys)
+    n = hi - lo + 1
+    for draws in (np.asarray(at_start).ravel(), np.asarray(at_arrival).ravel()):
+        assert draws.min() == lo and draws.max() == hi
+        counts = np.bincount(draws - lo, minlength=n)
+        chi2 = ((counts - draws.size / n) ** 2 / (draws.size / n)).sum()
+        assert chi2 < 25.0, counts  # df <= 4: p ~ 5e-5
+
+
+def test_arrival_is_within_0_15_m_of_the_waypoint_and_only_for_a_walker():
+    hc = HumanConfig(stand_min_steps=3, stand_max_steps=3, **INSTANT)
+    # speed 0: nobody moves; 0.149 and 0.151 m from the waypoint; the third at 0.05 m but still pausing
+    ep = _episode([((1.0, 1.0), (1.149, 1.0), (1.149, 3.0)), ((2.0, 1.0), (2.0, 1.151), (2.0, 3.0)),
+                   ((3.0, 1.0), (3.05, 1.0), (3.05, 3.0))], speed=0.0)
+    r = _roll(hc, ep, _state(ep).replace(stand=jnp.array([0, 0, 2], jnp.int32)))
+    np.testing.assert_array_equal(r.target[0], [2, 1, 1])
+    np.testing.assert_array_equal(r.stand[0], [3, 0, 1])
+    np.testing.assert_array_equal(r.target[2], [2, 1, 2])  # the third arrives once its pause is over
+
+
+def test_a_walker_held_up_gives_its_waypoint_up_on_the_eleventh_blocked_step():
+    """Human 1 stands (its route done) 0.75 m ahead of human 0 on its path: human 0 waits (someone
+    within 0.8 m ahead), counting the steps; on the 11th it gives waypoint 1 up for waypoint 2, to
+    the side, and walks there."""
+    hc = HumanConfig(stand_min_steps=0, stand_max_steps=0, **INSTANT)
+    ep = _episode([((1.0, 2.0), (3.0, 2.0), (1.0, 4.0)), ((1.75, 2.0), (1.75, 2.0), (1.75, 2.0))])
+    hs = _state(ep, finished=[False, True, False])
+    r = _roll(hc, ep, hs)
+    assert np.all(r.moves[:11, 0] == 0.0)
+    np.testing.assert_array_equal(r.waited[:11, 0], [1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 0])
+    assert np.all(r.target[:10, 0] == 1) and np.all(r.target[10:, 0] == 2)
+    assert not r.finished[10, 0]
+    assert r.moves[11, 0] == pytest.approx(0.09, abs=2e-6) and r.xy[-1, 0, 1] > 2.5  # on its way up
+    assert np.all(r.moves[:, 1] == 0.0)
+
+
+def test_a_pause_beside_someone_is_not_a_stand_off():
+    """Pausing (stand > 0) within 0.65 m of someone is not being held up: the count stays 0 and
+    the waypoint is kept however long the pause."""
+    hc = HumanConfig(stand_min_steps=0, stand_max_steps=0, **INSTANT)
+    ep = _episode([((1.0, 2.0), (3.0, 2.0), (1.0, 4.0)), ((1.5, 2.0), (1.5, 2.0), (1.5, 2.0))])
+    r = _roll(hc, ep, _state(ep, stand=[30, 0, 0], finished=[False, True, False]))
+    assert np.all(r.waited[:, 0] == 0) and np.all(r.target[:, 0] == 1) and np.all(r.moves[:, 0] == 0.0)
+
+
+def test_a_walker_held_up_at_its_last_waypoint_finishes_and_stands_for_good():
+    hc = HumanConfig(stand_min_steps=0, stand_max_steps=0, **INSTANT)
+    ep = _episode([((1.0, 2.0), (1.0, 2.0), (3.0, 2.0)), ((1.75, 2.0), (1.75, 2.0), (1.75, 2.0))])
+    hs = _state(ep, target=2, finished=[False, True, False])
+    r = _roll(hc, ep, hs)
+    assert not r.finished[9, 0] and np.all(r.finished[10:, 0])
+    assert np.all(r.moves[:, 0] == 0.0) and np.all(r.target[:, 0] == 2)
+
+
+# human 1 placed relative to human 0, who walks +x from (1.5, 2.0) at 0.09 m: does 0 step?
+@pytest.mark.parametrize("offset,moves", [
+    ((0.79, 0.0), False),  # within 0.8 m ahead
+    ((0.81, 0.0), True),  # 0.72 m from where it would step: beyond 2 r + 5 cm = 0.65
+    ((0.0, 0.6), False),  # beside, 0.607 m from its next position
+    ((0.0, 0.66), True),  # beside, 0.666 m: clear
+    ((-0.62, 0.0), True),  # behind: stepping away
+    ((0.3, 0.79), True),  # ahead by the dot product but 0.845 m away
+])
+def test_keep_apart_rules_at_their_edges(offset, moves):
+    ep = _episode([((1.5, 2.0), (4.0, 2.0), (4.0, 4.0)),
+                   ((1.5 + offset[0], 2.0 + offset[1]),) * 3])
+    r = _roll(HumanConfig(**INSTANT), ep, _state(ep, finished=[False, True, False]))
+    assert r.moves[0, 0] == (pytest.approx(0.09, abs=2e-6) if moves else 0.0)
+    assert r.waited[0, 0] == (0 if moves else 1)
+
+
+@pytest.mark.parametrize("robot,seen,moves", [
+    ((2.4, 2.0), True, False),  # 0.9 m ahead: waits
+    ((2.55, 2.0), True, True),  # 1.05 m ahead: walks
+    ((1.5, 2.95), True, True),  # 0.95 m to the side: not ahead
+    ((0.7, 2.0), True, True),  # behind
+    ((2.4, 2.0), False, True),  # the robot-free twin of the episode: nothing to wait for
+])
+def test_humans_that_react_wait_only_for_a_robot_close_ahead(robot, seen, moves):
+    hc = HumanConfig(react_to_robot=True, **INSTANT)
+    ep = _episode([((1.5, 2.0), (4.0, 2.0), (4.0, 4.0))])
+    r = _roll(hc, ep, _state(ep), robot=robot, robot_seen=seen)
+    if moves:
+        assert r.moves[0, 0] == pytest.approx(0.09, abs=2e-6)
+    else:  # waiting counts as held up: it gives the waypoint up on the 11th step
+        assert np.all(r.moves[:11, 0] == 0.0) and r.target[9, 0] == 1 and r.target[10, 0] == 2
+
+
+def test_walkers_that_do_not_react_walk_into_the_robot():
+    ep = _episode([((1.5, 2.0), (4.0, 2.0), (4.0, 4.0))])
+    r = _roll(HumanConfig(**INSTANT), ep, _state(ep), robot=(1.7, 2.0))
+    assert r.moves[0, 0] == pytest.approx(0.09, abs=2e-6)
+
+
+def test_loop_routes_go_back_to_the_start_forever_stand_routes_end():
+    kw = dict(stand_min_steps=0, stand_max_steps=0, **INSTANT)
+    ep = _episode([((1.0, 1.0), (1.5, 1.0), (1.5, 1.5))], speed=0.2)
+    loop = _roll(HumanConfig(route="loop", **kw), ep, _state(ep))
+    seq = [t for i, t in enumerate(loop.target[:, 0]) if i == 0 or t != loop.target[i - 1, 0]]
+    assert seq[:6] == [1, 2, 0, 1, 2, 0] and not loop.finished.any()
+    stand = _roll(HumanConfig(route="stand", **kw), ep, _state(ep))
+    first = int(np.argmax(stand.finished[:, 0]))
+    assert stand.finished[first:, 0].all() and first > 0
+    assert np.all(stand.moves[first + 1:, 0] == 0.0) and np.linalg.norm(stand.xy[first, 0] - [1.5, 1.5]) < 0.15
+
+
+def _wrap(a):
+    return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
+
+
+@pytest.mark.parametrize("path,h0,sign", [(0.0, math.pi / 2, -1), (0.0, -2.0, 1), (0.0, 3.0, -1),
+                                          (math.pi, -2.6, -1), (math.pi, 2.0, 1)])
+def test_a_walker_turns_in_place_the_short_way_then_walks(path, h0, sign):
+    """The path heads ``path`` (+x or -x). Facing h0 the body turns 4.77 degrees a step toward it
+    the short way (from -2.6 rad to pi: down, across -pi) and walks from the first step that
+    starts within 0.1 rad of the path (turning on, by at most 4.77 degrees, as it walks)."""
+    hc = HumanConfig(turn_deg=4.77, turn_tol_rad=0.1, stand_min_steps=0, stand_max_steps=0)
+    route = ((1.0, 2.0), (4.0, 2.0), (4.0, 4.0)) if path == 0.0 else ((4.0, 2.0), (1.0, 2.0), (1.0, 4.0))
+    ep = _episode([route])
+    r = _roll(hc, ep, _state(ep, heading=h0))
+    turn = math.radians(4.77)
+    n = math.ceil((abs(float(_wrap(path - h0))) - 0.1) / turn)  # steps that start more than 0.1 rad off
+    assert n >= 2
+    assert np.all(r.moves[:n, 0] == 0.0), r.moves[:n + 2, 0]
+    want = _wrap(h0 + sign * turn * np.arange(1, n + 1))
+    np.testing.assert_allclose(_wrap(r.heading[:n, 0] - want), 0.0, atol=1e-5)
+    assert np.all(np.abs(r.heading[:, 0]) <= math.pi + 1e-6)
+    assert r.moves[n, 0] == pytest.approx(0.09, abs=2e-6)
+    rest = float(_wrap(path - want[-1]))
+    assert abs(rest) <= 0.1
+    assert float(_wrap(r.heading[n, 0] - want[-1])) == pytest.approx(float(np.clip(rest, -turn, turn)), abs=1e-5)
+
+
+def test_the_body_turns_to_the_route_five_cells_down():
+    """With no turn limit the body faces, after one step, the point five coarse cells down the
+    route (the greedy 8-neighbour descent of its field, in NumPy): on an open floor toward a goal
+    30 cells across and 3 up, three diagonal steps then two straight, 31 degrees (one cell
+    down: 45; the straight line: 5.7)."""
+    hc = HumanConfig(turn_deg=180.0, turn_tol_rad=0.1)
+    start, goal = (1.0, 1.0), (4.0, 1.3)
+    ep = _episode([(start, goal, goal)])
+    out = jax.jit(lambda hs: step_humans(jax.random.PRNGKey(0), hs, ep, jnp.asarray(FAR),
+                                         NS(humans=hc, robot=RobotConfig()), RES, F))(_state(ep, heading=2.5))
+    fld = _field(goal)
+    r, c = round(start[1] / CELL), round(start[0] / CELL)
+    for _ in range(5):
+        nb = [(fld[min(max(r + dr, 0), G - 1), min(max(c + dc, 0), G - 1)], rr, cc)
+              for dr in (-1, 0, 1) for dc in (-1, 0, 1)
+              for rr, cc in [(min(max(r + dr, 0), G - 1), min(max(c + dc, 0), G - 1))]]
+        _, r, c = min(nb, key=lambda t: t[0])
+    want = math.atan2(r * CELL - start[1], c * CELL - start[0])
+    assert float(out.heading[0]) == pytest.approx(want, abs=1e-5)
+    assert want == pytest.approx(math.atan2(3, 5), abs=1e-6)
+
+
+def test_replayed_pedestrians_follow_their_table_and_face_their_motion():
+    xy = np.zeros((5, N, 2), np.float32)
+    xy[:, 0] = [[1.0, 1.0], [1.1, 1.0], [1.1, 1.0], [1.1, 1.2], [1.1, 1.4]]  # walks, stops, turns up
+    xy[:, 1] = [[2.0, 2.0]] * 5
+    on = np.ones((5, N), bool)
+    on[3:, 1] = False  # leaves at row 3
+    ep = NS(replay_xy=jnp.asarray(xy), replay_on=jnp.asarray(on), human_valid=jnp.array([True, True, False]))
+    prev = None
+    heads = []
+    for t in range(7):  # past the table's end: its last row
+        hs = replay_humans(ep, t, prev)
+        np.testing.assert_array_equal(np.asarray(hs.xy), xy[min(t, 4)])
+        np.testing.assert_array_equal(np.asarray(hs.present), on[min(t, 4)] & [True, True, False])
+        heads.append(float(hs.heading[0]))
+        prev = hs
+    # without a previous state, the table's last row faces the last motion (up), not the default 0
+    assert float(replay_humans(ep, 4).heading[0]) == pytest.approx(math.pi / 2, abs=1e-6)
+    # t=0 heads +x (to row 1); t=1 stands (row 2 = row 1): keeps +x; t=2..: up; at the end, the last motion
+    np.testing.assert_allclose(heads, [0.0, 0.0, math.pi / 2, math.pi / 2, math.pi / 2, math.pi / 2, math.pi / 2],
+                               atol=1e-6)

@@ -49,9 +49,18 @@ ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0), (None, "observe", "or
 SAFETY_FIELDS = ("safety", "safe_m", "safety_steps", "safe_min_speed", "safe_window")
 
 
+# Method fields added later still: left out while they hold the value that reproduces the
+# policy before them (field, that value).
+HYPER_ADDED_AT_DEFAULT = (("turn_lock", True),)
+
+
 def drop_idle_safety(hp: dict, keep=()) -> dict:
-    """``hp`` (a Hyper as a dict) without SAFETY_FIELDS (bar ``keep``) while the layer is off:
-    what digests and stored configurations compare (in place; returned)."""
+    """``hp`` (a Hyper as a dict) without SAFETY_FIELDS (bar ``keep``) while the layer is off,
+    and without the HYPER_ADDED_AT_DEFAULT fields at their value: what digests and stored
+    configurations compare (in place; returned)."""
+    for k, v in HYPER_ADDED_AT_DEFAULT:
+        if k in hp and hp[k] == v:
+            hp.pop(k)
     if not hp.get("safety"):
         for k in SAFETY_FIELDS:
             if k not in keep:
@@ -112,8 +121,9 @@ def method_digest(env, name: str, hyper, params=None) -> str:
         return params_digest(name, params)
     doc = {"hyper": hyper_json(method_hyper(name, hyper)),
            "shapes": dataclasses.asdict(policy_config(env, name))}
-    if not doc["hyper"]["safety"]:  # fields added with the safety layer: no effect while it is off
-        drop_idle_safety(doc["hyper"])
+    safety_on = doc["hyper"]["safety"]
+    drop_idle_safety(doc["hyper"])  # fields added later: no effect at these values
+    if not safety_on:
         doc["shapes"].pop("robot_forward_m", None)
     return "-" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:8]
 

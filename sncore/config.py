@@ -162,6 +162,10 @@ class Hyper:
     # (0.07 m each way: two humans head-on in the released avoidance's deadlock) as standing. 1: the last
     # displacement, as the constant-velocity predictor
     safe_window: float = 1.0
+    # snmap's no-dithering rule (a departure from the released code, which has none): a turn right
+    # after a left turn (or the reverse) keeps the previous direction, and so keeps turning that
+    # way until the planner says forward. False: the planner's turn as it comes (released).
+    turn_lock: bool = True
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""

@@ -86,6 +86,9 @@ ABLATIONS = {"no_intermediate_goal": {"intermediate_goal": False}, "no_history":
 VARIANTS = {name: (name, {}) for name in BASES}
 VARIANTS.update({f"{b}/{a}": (b, sw) for b in ("socialnav_map", "socialnav_map/released") for a, sw in ABLATIONS.items()})
 VARIANTS["socialnav_map/velocity"] = ("socialnav_map", {"velocity_predictor": True})
+# the no-dithering rule off (the released code's turns): its effect, measured alone
+VARIANTS["socialnav_map/no_turn_lock"] = ("socialnav_map", {"turn_lock": False})
+VARIANTS["socialnav_map_plus/no_turn_lock"] = ("socialnav_map_plus", {"turn_lock": False})
 VARIANTS.update({f"socialnav_map_plus/{a}": ("socialnav_map_plus", sw) for a, sw in PLUS_ABLATIONS.items()})
 
 
@@ -277,7 +280,8 @@ def act(config: SNMConfig, st: PolicyState, obs):
     # a full turn's worth of steps without a path.
     # No dithering: a turn right after the opposite turn keeps the previous direction (the
     # short-term goal can flip between two near-equal cells as the view changes).
-    flip = ((action == planner.LEFT) & (st.last == planner.RIGHT)) | ((action == planner.RIGHT) & (st.last == planner.LEFT))
+    flip = (((action == planner.LEFT) & (st.last == planner.RIGHT)) | ((action == planner.RIGHT) & (st.last == planner.LEFT))) \
+        & h.turn_lock
     action = jnp.where(flip, st.last, action)
     ok = has_path | near
     lost = jnp.where(ok, 0, st.lost + 1)

@@ -376,3 +376,28 @@ def test_the_committed_departure_points_are_found_by_the_command_that_made_them(
     for m in [departures.REF, "socialnav_map", *(f"socialnav_map/released_{r}" for r in
                                                  ("window", "fusion", "footprint", "decay", "around", "clearing", "marks"))]:
         assert point_path(folder, m, 0, fp + method_digest(env, m, parse_set([]))).exists(), m
+
+
+def test_the_committed_table2_points_are_found_by_the_command_that_made_them():
+    """docs/results/table2's points (both full methods and their variants, every seed committed)
+    keep their names: a method field added since (``turn_lock``, say) must leave the digest of
+    every method that does not set it as it was, or the ablation would silently run them again."""
+    import pathlib
+
+    from envs.config import preset
+    from envs.env import SocialNavEnv
+    from experiments.points import fingerprint, method_digest, point_path
+    from sncore.config import parse_set
+    from sncore.policy import ABLATIONS
+
+    folder = pathlib.Path(__file__).resolve().parents[1] / "docs/results/table2/points"
+    env = SocialNavEnv(preset("socialnav_map"))
+    fp = fingerprint(env, 1000, parse_set([]))
+    for base in ("socialnav_map", "socialnav_map/released"):
+        for m in [base, *(f"{base}/{a}" for a in ABLATIONS)]:
+            for seed in (0, 1):
+                assert point_path(folder, m, seed, fp + method_digest(env, m, parse_set([]))).exists(), (m, seed)
+    # a method that sets the new field is another point
+    assert method_digest(env, "socialnav_map/no_turn_lock", parse_set([])) != method_digest(env, "socialnav_map", parse_set([]))
+    assert fingerprint(env, 1000, parse_set(["turn_lock=false"])) != fp
+

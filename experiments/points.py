@@ -51,7 +51,7 @@ SAFETY_FIELDS = ("safety", "safe_m", "safety_steps", "safe_min_speed", "safe_win
 
 # Method fields added later still: left out while they hold the value that reproduces the
 # policy before them (field, that value).
-HYPER_ADDED_AT_DEFAULT = (("turn_lock", True),)
+HYPER_ADDED_AT_DEFAULT = (("turn_lock", True), ("safe_turn_toward", False))
 
 
 def drop_idle_safety(hp: dict, keep=()) -> dict:

@@ -166,6 +166,10 @@ class Hyper:
     # after a left turn (or the reverse) keeps the previous direction, and so keeps turning that
     # way until the planner says forward. False: the planner's turn as it comes (released).
     turn_lock: bool = True
+    # SocialNav-Map+'s layer, staying in place (a turn, where both turns have the same clearance):
+    # True turns toward the planner's target (so a wait keeps the robot aligned with its path);
+    # False turns left (the first of the tie), as the layer has since it was written
+    safe_turn_toward: bool = False
 
     def validate(self, cfg: PolicyConfig) -> "Hyper":
         """Range-check concrete values (call outside jit); returns self."""

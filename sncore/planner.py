@@ -144,6 +144,14 @@ def choose_action(agent, heading, target, at_goal, has_path, turn_deg: float = 1
     return jnp.where(at_goal | ~has_path, STOP, a).astype(jnp.int32)
 
 
+def turn_side(agent, heading, target):
+    """The turn toward ``target`` (cells, same frame as agent): LEFT when it lies to the left of
+    ``heading`` (rad), else RIGHT (straight ahead or behind included)."""
+    ang = jnp.arctan2(target[1] - agent[1], target[0] - agent[0])
+    err = (ang - heading + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    return jnp.where(err > 0, LEFT, RIGHT).astype(jnp.int32)
+
+
 def trace_path(field, agent, n: int = 40):
     """Steepest 8-neighbour descent from the agent: [n, 2] cells (col, row), for drawing."""
     H, W = field.shape

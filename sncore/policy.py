@@ -89,6 +89,8 @@ VARIANTS["socialnav_map/velocity"] = ("socialnav_map", {"velocity_predictor": Tr
 # the no-dithering rule off (the released code's turns): its effect, measured alone
 VARIANTS["socialnav_map/no_turn_lock"] = ("socialnav_map", {"turn_lock": False})
 VARIANTS["socialnav_map_plus/no_turn_lock"] = ("socialnav_map_plus", {"turn_lock": False})
+# a wait of the safety layer turns toward the planner's target (development variant)
+VARIANTS["socialnav_map_plus/turn_toward"] = ("socialnav_map_plus", {"safe_turn_toward": True})
 VARIANTS.update({f"socialnav_map_plus/{a}": ("socialnav_map_plus", sw) for a, sw in PLUS_ABLATIONS.items()})
 
 
@@ -297,7 +299,8 @@ def act(config: SNMConfig, st: PolicyState, obs):
                               safety.walking(obs["humans_valid"], vel, h.safe_min_speed), h.safety_steps, c.horizon)
     ahead = agent_l + (c.robot_forward_m / res) * jnp.stack([jnp.cos(heading_map), jnp.sin(heading_map)])
     forward_ok = safety.static_clear(win(static_map) | win(marks), ahead, h.dilation, c.max_dilation_cells)
-    action, evaded = safety.safe_action(action, clear, forward_ok, h.safe_m, h.safety)
+    stay = jnp.where(h.safe_turn_toward, planner.turn_side(agent_l, heading_map, target), planner.LEFT)
+    action, evaded = safety.safe_action(action, clear, forward_ok, h.safe_m, h.safety, stay)
     new = st.replace(static_map=static_map, expire=expire, marks=marks, t=st.t + 1, stuck=stuck, lost=lost,
                      last=planned, win_origin=jnp.stack([r0, c0]))
     info = {"window_origin": jnp.stack([r0, c0]), "obstacles": obstacles, "dynamic": dyn_w,

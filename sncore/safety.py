@@ -76,15 +76,17 @@ def static_clear(obstacles, cell, radius_cells, max_r: int):
     return inside & ~jnp.any(patch & disk)
 
 
-def safe_action(action, clear, forward_ok, safe_m, enabled):
+def safe_action(action, clear, forward_ok, safe_m, enabled, turn=LEFT):
     """The action to take: ``action`` unless ``enabled`` and its clearance (``clear`` [3] as from
     ``clearances``) is below ``safe_m``, then the candidate with the most clearance (forward only
-    when ``forward_ok``) if it has more than the planner's. Stop is kept. Returns (action int32,
-    taken bool: the layer overrode the planner)."""
+    when ``forward_ok``) if it has more than the planner's; where the two turns tie for it (both
+    stay in place) the turn ``turn`` (LEFT or RIGHT, traced). Stop is kept. Returns (action
+    int32, taken bool: the layer overrode the planner)."""
     cand = jnp.array([FORWARD, LEFT, RIGHT], jnp.int32)
     c = jnp.where(jnp.array([True, False, False]) & ~forward_ok, -jnp.inf, clear)  # candidates
     # the planner's own action is judged by the humans alone (a wall ahead is the planner's business)
     mine = jnp.where(action == FORWARD, clear[0], jnp.where(action == LEFT, clear[1], clear[2]))
     best = jnp.argmax(c)
     take = enabled & (action != STOP) & (mine < safe_m) & (c[best] > mine)
-    return jnp.where(take, cand[best], action).astype(jnp.int32), take
+    chosen = jnp.where((best > 0) & (clear[1] == clear[2]), turn, cand[best])
+    return jnp.where(take, chosen, action).astype(jnp.int32), take

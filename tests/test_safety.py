@@ -132,6 +132,35 @@ def test_safe_action_picks_the_most_clearance_only_when_the_planner_is_unsafe(ac
     assert int(got) == want and bool(took) == (want != action)
 
 
+@pytest.mark.parametrize("turn", [LEFT, RIGHT])
+def test_a_wait_takes_the_given_turn_where_both_turns_tie(turn):
+    """Staying in place, both turns have the same clearance: the layer takes ``turn`` (the turn
+    toward the planner's target under ``safe_turn_toward``); where they differ, the better one."""
+    f = jax.jit(safety.safe_action)
+    got, took = f(jnp.int32(FORWARD), jnp.array([0.2, 0.5, 0.5]), jnp.bool_(True), 0.6, jnp.bool_(True), jnp.int32(turn))
+    assert int(got) == turn and bool(took)
+    got, _ = f(jnp.int32(FORWARD), jnp.array([0.2, 0.5, 0.4]), jnp.bool_(True), 0.6, jnp.bool_(True), jnp.int32(RIGHT))
+    assert int(got) == LEFT
+    got, _ = f(jnp.int32(LEFT), jnp.array([0.9, 0.3, 0.3]), jnp.bool_(True), 0.6, jnp.bool_(True), jnp.int32(RIGHT))
+    assert int(got) == FORWARD  # forward best: the turn does not matter
+    got, took = f(jnp.int32(FORWARD), jnp.array([0.9, 0.5, 0.5]), jnp.bool_(True), 0.6, jnp.bool_(True), jnp.int32(RIGHT))
+    assert int(got) == FORWARD and not bool(took)  # safe: the planner's
+
+
+def test_turn_side_is_the_sign_of_the_bearing_to_the_target():
+    from sncore import planner
+
+    rng = np.random.default_rng(4)
+    agent = rng.uniform(0, 50, (200, 2)).astype(np.float32)
+    target = rng.uniform(0, 50, (200, 2)).astype(np.float32)
+    heading = rng.uniform(-4, 4, 200).astype(np.float32)
+    got = np.asarray(jax.jit(jax.vmap(planner.turn_side))(agent, heading, target))
+    bearing = np.arctan2(target[:, 1] - agent[:, 1], target[:, 0] - agent[:, 0])
+    left = np.sin(bearing - heading) > 0  # the target lies counter-clockwise of the heading
+    keep = np.abs(np.sin(bearing - heading)) > 1e-4
+    np.testing.assert_array_equal(got[keep], np.where(left, LEFT, RIGHT)[keep])
+
+
 def _plus_step(hyper, wall_ahead, ys=(6.1, 6.0)):
     """Policy steps of SocialNav-Map(+) at pose (5, 5, 0) with its goal behind it (the planner
     turns in place) and a human to its left at (5, y) for y in ``ys`` (by default 1.1 then 1.0 m

@@ -184,11 +184,12 @@ def test_a_walker_held_up_gives_its_waypoint_up_on_the_eleventh_blocked_step():
 
 def test_a_pause_beside_someone_is_not_a_stand_off():
     """Pausing (stand > 0) within 0.65 m of someone is not being held up: the count stays 0 and
-    the waypoint is kept however long the pause."""
+    the waypoint is kept through a 30-step pause; from the first step it would walk, it counts."""
     hc = HumanConfig(stand_min_steps=0, stand_max_steps=0, **INSTANT)
     ep = _episode([((1.0, 2.0), (3.0, 2.0), (1.0, 4.0)), ((1.5, 2.0), (1.5, 2.0), (1.5, 2.0))])
     r = _roll(hc, ep, _state(ep, stand=[30, 0, 0], finished=[False, True, False]))
-    assert np.all(r.waited[:, 0] == 0) and np.all(r.target[:, 0] == 1) and np.all(r.moves[:, 0] == 0.0)
+    assert np.all(r.waited[:30, 0] == 0) and np.all(r.target[:30, 0] == 1) and np.all(r.moves[:, 0] == 0.0)
+    np.testing.assert_array_equal(r.waited[30:, 0], np.arange(1, T - 29))
 
 
 def test_a_walker_held_up_at_its_last_waypoint_finishes_and_stands_for_good():

@@ -20,6 +20,11 @@ done
 # #21 Table II for both full methods, 3,000 paired episodes each (the socialnav_map half and the
 # released seed 0 point are committed; about 19 more points of 10-15 minutes, then the mechanism)
 $S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
+# #22 the turning switches' check on development seed 101 (docs/design.md, "SocialNav-Map+", "Turning";
+# about 10-15 minutes each on the idle 2 cores)
+$S evaluate --methods socialnav_map_plus --seed 101 --episodes 512 --out $R/dev-turning/seed101
+$S evaluate --methods socialnav_map_plus/no_turn_lock --set safe_turn_toward=true --seed 101 --episodes 512 \
+  --out $R/dev-turning/seed101-both
 # #21 Figure 4 under the paper's literal fusion (w_base 1, every point blended): 99 points x 256 (~2.7 h)
 $S sweep --set w_base=1.0 --set fusion_points=100 --episodes 256 --out $R/figure4_full_fusion
 # #25 the human models (the walkers' row is table1_socialnav_map; pair across folders with snmap compare)

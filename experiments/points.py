@@ -54,10 +54,10 @@ SAFETY_FIELDS = ("safety", "safe_m", "safety_steps", "safe_min_speed", "safe_win
 HYPER_ADDED_AT_DEFAULT = (("turn_lock", True), ("safe_turn_toward", False))
 
 
-def drop_idle_safety(hp: dict, keep=()) -> dict:
-    """``hp`` (a Hyper as a dict) without SAFETY_FIELDS (bar ``keep``) while the layer is off,
-    and without the HYPER_ADDED_AT_DEFAULT fields at their value: what digests and stored
-    configurations compare (in place; returned)."""
+def drop_inert_hyper(hp: dict, keep=()) -> dict:
+    """``hp`` (a Hyper as a dict) without the fields that cannot change its results: SAFETY_FIELDS
+    (bar ``keep``) while the layer is off, and the HYPER_ADDED_AT_DEFAULT fields at their value.
+    What digests and stored configurations compare (in place; returned)."""
     for k, v in HYPER_ADDED_AT_DEFAULT:
         if k in hp and hp[k] == v:
             hp.pop(k)
@@ -122,7 +122,7 @@ def method_digest(env, name: str, hyper, params=None) -> str:
     doc = {"hyper": hyper_json(method_hyper(name, hyper)),
            "shapes": dataclasses.asdict(policy_config(env, name))}
     safety_on = doc["hyper"]["safety"]
-    drop_idle_safety(doc["hyper"])  # fields added later: no effect at these values
+    drop_inert_hyper(doc["hyper"])  # fields added later: no effect at these values
     if not safety_on:
         doc["shapes"].pop("robot_forward_m", None)
     return "-" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:8]

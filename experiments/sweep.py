@@ -156,7 +156,7 @@ def run(args) -> int:
     from experiments.files import OutLock, write_json, write_npz
     from experiments.flags import build_env, check_common, pool_of, pool_suffix
     from experiments.methods import method_registry
-    from experiments.points import drop_idle_safety, episode_keys
+    from experiments.points import drop_inert_hyper, episode_keys
     from experiments.hosts import agree, is_main
     from experiments.stats import paired
     from experiments.ablation import FULL_METHODS
@@ -195,7 +195,7 @@ def run(args) -> int:
     if cfg_path.exists():
         old = json.loads(cfg_path.read_text())
         for c in (old, config):  # fields added with the safety layer: no effect while it is off
-            drop_idle_safety(c.get("hyperparameters") or {}, keep=("safety",))
+            drop_inert_hyper(c.get("hyperparameters") or {}, keep=("safety",))
         for k in sorted(set(old) | set(config)):
             if old.get(k) != config.get(k):
                 raise ValueError(f"{out} holds a sweep with a different {k} ({old.get(k)!r}, now {config.get(k)!r}); "

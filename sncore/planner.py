@@ -134,11 +134,16 @@ def short_term_goal(field, agent, inner: float, outer: float):
     return stg, (here < 0.5 * UNREACHABLE) & jnp.any(usable)
 
 
+def _bearing_error(agent, heading, target):
+    """The bearing of ``target`` from ``agent`` (cells) less ``heading`` (rad), in [-pi, pi)."""
+    ang = jnp.arctan2(target[1] - agent[1], target[0] - agent[0])
+    return (ang - heading + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
 def choose_action(agent, heading, target, at_goal, has_path, turn_deg: float = 15.0):
     """Turn toward ``target`` (cells, same frame as agent) unless within turn_deg; stop at the
     goal or without a path. heading in the same frame (rad)."""
-    ang = jnp.arctan2(target[1] - agent[1], target[0] - agent[0])
-    err = (ang - heading + jnp.pi) % (2 * jnp.pi) - jnp.pi
+    err = _bearing_error(agent, heading, target)
     tol = jnp.deg2rad(turn_deg)
     a = jnp.where(jnp.abs(err) <= tol, FORWARD, jnp.where(err > 0, LEFT, RIGHT))
     return jnp.where(at_goal | ~has_path, STOP, a).astype(jnp.int32)
@@ -147,9 +152,7 @@ def choose_action(agent, heading, target, at_goal, has_path, turn_deg: float = 1
 def turn_side(agent, heading, target):
     """The turn toward ``target`` (cells, same frame as agent): LEFT when it lies to the left of
     ``heading`` (rad), else RIGHT (straight ahead or behind included)."""
-    ang = jnp.arctan2(target[1] - agent[1], target[0] - agent[0])
-    err = (ang - heading + jnp.pi) % (2 * jnp.pi) - jnp.pi
-    return jnp.where(err > 0, LEFT, RIGHT).astype(jnp.int32)
+    return jnp.where(_bearing_error(agent, heading, target) > 0, LEFT, RIGHT).astype(jnp.int32)
 
 
 def trace_path(field, agent, n: int = 40):

@@ -12,19 +12,35 @@ cd "$(dirname "$0")/.."
 S="${SNMAP:-.venv/bin/snmap}"
 R=docs/results
 
-# #22 SocialNav-Map+ on the replayed crowds (a must-show; about 10 minutes a scene)
-for sc in zara1 hotel eth; do
-  $S evaluate --methods socialnav_map,socialnav_map_plus --paired-with socialnav_map \
-    --scenario ethucy:envs/data/ethucy/$sc --episodes 500 --out $R/replay-plus/$sc
-done
 # #21 Table II for both full methods, 3,000 paired episodes each (the socialnav_map half and the
 # released seed 0 point are committed; about 19 more points of 10-15 minutes, then the mechanism)
 $S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
-# #22 the turning switches' check on development seed 101 (docs/design.md, "SocialNav-Map+", "Turning";
-# about 10-15 minutes each on the idle 2 cores)
-$S evaluate --methods socialnav_map_plus --seed 101 --episodes 512 --out $R/dev-turning/seed101
-$S evaluate --methods socialnav_map_plus/no_turn_lock --set safe_turn_toward=true --seed 101 --episodes 512 \
-  --out $R/dev-turning/seed101-both
+# #22 SocialNav-Map+ with its turning (turn lock off, waits toward the path; adopted in session 25)
+# on every row it had before; socialnav_map_plus/locked is the method as first shipped, whose
+# points are committed under that name (the same digests), so those rows load.
+# Table I's row (3,000 episodes, about 40 minutes on the idle 2 cores):
+$S evaluate --methods astar,orca,orca_falcon,socialnav_map,socialnav_map_plus,socialnav_map_plus/locked --episodes 1000 \
+  --seeds 3 --paired-with socialnav_map --out $R/table1_socialnav_map
+# the replayed crowds (a must-show; about 5 minutes a scene)
+for sc in zara1 hotel eth; do
+  $S evaluate --methods socialnav_map,socialnav_map_plus,socialnav_map_plus/locked --paired-with socialnav_map \
+    --scenario ethucy:envs/data/ethucy/$sc --episodes 500 --out $R/replay-plus/$sc
+done
+# without humans (the turn lock acts without them; 2-11 minutes each)
+$S evaluate --methods astar,socialnav_map,socialnav_map_plus,socialnav_map_plus/locked --humans 0 --episodes 1000 \
+  --paired-with socialnav_map --out $R/nohumans-plans/apartments
+$S evaluate --methods astar,socialnav_map_plus,socialnav_map_plus/locked --scenario buildings --humans 0 --episodes 500 \
+  --out $R/nohumans-plans/buildings
+for pl in corridors offices l_hall; do
+  $S evaluate --methods astar,socialnav_map_plus,socialnav_map_plus/locked --humans 0 --episodes 500 \
+    --map envs/data/plans/$pl.png --map-resolution 0.05 --out $R/nohumans-plans/$pl
+done
+# the turning switches' development measurements (docs/design.md, "Turning"; committed points, load
+# in seconds): seed 100 chose them, seed 101 checked them
+$S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus/no_turn_toward,socialnav_map_plus/turn_lock,socialnav_map_plus \
+  --paired-with socialnav_map_plus/locked --seed 100 --episodes 512 --out $R/dev-turning/seed100
+$S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus --paired-with socialnav_map_plus/locked --seed 101 \
+  --episodes 512 --out $R/dev-turning/seed101
 # #21 Figure 4 under the paper's literal fusion (w_base 1, every point blended): 99 points x 256 (~2.7 h)
 $S sweep --set w_base=1.0 --set fusion_points=100 --episodes 256 --out $R/figure4_full_fusion
 # #25 the human models (the walkers' row is table1_socialnav_map; pair across folders with snmap compare)

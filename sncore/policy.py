@@ -69,9 +69,14 @@ DEPARTURES = {
 # SocialNav-Map+ (a method of this project, not the paper's): the constant-velocity predictor in
 # place of the paper's fusion (the velocity predictor with lag decay 0, scale 1, no damping: the
 # model the calibrated one has not yet beaten on scenes it was not fitted on) and the next-step
-# safety layer (``sncore.safety``). Each addition is a switch: socialnav_map_plus/no_...
-PLUS_HYPER = {"velocity_predictor": True, "v_lag_decay": 0.0, "v_scale": 1.0, "v_damping": 1.0, "safety": True}
-PLUS_ABLATIONS = {"no_safety": {"safety": False}, "no_velocity": {"velocity_predictor": False}}
+# safety layer (``sncore.safety``), turning as the released code does (no no-dithering lock) and
+# with the layer's waits turning toward the planner's target (chosen on development seeds 100-101,
+# docs/design.md "Turning"). Each addition is a switch: socialnav_map_plus/no_... (turn_lock puts
+# the lock back).
+PLUS_HYPER = {"velocity_predictor": True, "v_lag_decay": 0.0, "v_scale": 1.0, "v_damping": 1.0, "safety": True,
+              "turn_lock": False, "safe_turn_toward": True}
+PLUS_ABLATIONS = {"no_safety": {"safety": False}, "no_velocity": {"velocity_predictor": False},
+                  "turn_lock": {"turn_lock": True}, "no_turn_toward": {"safe_turn_toward": False}}
 # full methods: (Hyper values, PolicyConfig values)
 BASES = {"socialnav_map": ({}, {}), "socialnav_map/released": (RELEASED_HYPER, RELEASED_SHAPES),
          "socialnav_map_plus": (PLUS_HYPER, {}),
@@ -88,9 +93,9 @@ VARIANTS.update({f"{b}/{a}": (b, sw) for b in ("socialnav_map", "socialnav_map/r
 VARIANTS["socialnav_map/velocity"] = ("socialnav_map", {"velocity_predictor": True})
 # the no-dithering rule off (the released code's turns): its effect, measured alone
 VARIANTS["socialnav_map/no_turn_lock"] = ("socialnav_map", {"turn_lock": False})
-VARIANTS["socialnav_map_plus/no_turn_lock"] = ("socialnav_map_plus", {"turn_lock": False})
-# a wait of the safety layer turns toward the planner's target (development variant)
-VARIANTS["socialnav_map_plus/turn_toward"] = ("socialnav_map_plus", {"safe_turn_toward": True})
+# SocialNav-Map+ as first shipped (session 23: the lock, and the layer's waits turning left), the
+# reference of the turning measurements
+VARIANTS["socialnav_map_plus/locked"] = ("socialnav_map_plus", {"turn_lock": True, "safe_turn_toward": False})
 VARIANTS.update({f"socialnav_map_plus/{a}": ("socialnav_map_plus", sw) for a, sw in PLUS_ABLATIONS.items()})
 
 

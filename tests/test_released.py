@@ -401,3 +401,32 @@ def test_the_committed_table2_points_are_found_by_the_command_that_made_them():
     assert method_digest(env, "socialnav_map/no_turn_lock", parse_set([])) != method_digest(env, "socialnav_map", parse_set([]))
     assert fingerprint(env, 1000, parse_set(["turn_lock=false"])) != fp
 
+
+
+def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose():
+    """SocialNav-Map+'s definition is the one measured on the development seeds (the committed
+    points of docs/results/dev-turning carry its digest) and ``socialnav_map_plus/locked`` is the
+    method as first shipped (its Table I points, written before the turning switches, load under
+    that name): a change to either definition would silently leave the documented numbers behind."""
+    import pathlib
+
+    from envs.config import preset
+    from envs.env import SocialNavEnv
+    from experiments.points import fingerprint, method_digest, point_path
+    from sncore.config import parse_set
+
+    root = pathlib.Path(__file__).resolve().parents[1] / "docs/results"
+    env = SocialNavEnv(preset("socialnav_map"))
+    none = parse_set([])
+    fp = fingerprint(env, 512, none)
+    for seed, methods in ((100, ("socialnav_map_plus/locked", "socialnav_map_plus/no_turn_toward",
+                                 "socialnav_map_plus/turn_lock", "socialnav_map_plus")),
+                          (101, ("socialnav_map_plus/locked", "socialnav_map_plus"))):
+        for m in methods:
+            assert point_path(root / f"dev-turning/seed{seed}/points", m, seed,
+                              fp + method_digest(env, m, none)).exists(), (m, seed)
+    fp = fingerprint(env, 1000, none)
+    for seed in (0, 1, 2):
+        m = "socialnav_map_plus/locked"
+        assert point_path(root / "table1_socialnav_map/points", m, seed, fp + method_digest(env, m, none)).exists(), seed
+    assert method_digest(env, "socialnav_map_plus", none) != method_digest(env, "socialnav_map_plus/locked", none)

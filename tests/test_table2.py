@@ -107,7 +107,8 @@ def test_ablation_of_socialnav_map_plus_runs_its_switches_and_keeps_evaluates_ta
     from experiments import ablation, evaluate
     from experiments.cli import build_parser
 
-    want = ["socialnav_map_plus", "socialnav_map_plus/no_safety", "socialnav_map_plus/no_velocity"]
+    want = ["socialnav_map_plus", "socialnav_map_plus/no_safety", "socialnav_map_plus/no_velocity",
+            "socialnav_map_plus/turn_lock", "socialnav_map_plus/no_turn_toward"]
     assert ablation.methods_of("socialnav_map_plus") == want
 
     def fake_run_evaluation(args, methods, label=""):

@@ -12,9 +12,6 @@ cd "$(dirname "$0")/.."
 S="${SNMAP:-.venv/bin/snmap}"
 R=docs/results
 
-# #21 Table II for both full methods, 3,000 paired episodes each (the socialnav_map half and the
-# released seed 0 point are committed; about 19 more points of 10-15 minutes, then the mechanism)
-$S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
 # #22 SocialNav-Map+ with its turning (turn lock off, waits toward the path; adopted in session 25)
 # on every row it had before; socialnav_map_plus/locked is the method as first shipped, whose
 # points are committed under that name (the same digests), so those rows load.
@@ -41,6 +38,9 @@ $S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus/no_turn_towar
   --paired-with socialnav_map_plus/locked --seed 100 --episodes 512 --out $R/dev-turning/seed100
 $S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus --paired-with socialnav_map_plus/locked --seed 101 \
   --episodes 512 --out $R/dev-turning/seed101
+# #21 Table II for both full methods, 3,000 paired episodes each (the socialnav_map half and the
+# released seeds 0-1 are committed; the released points take 25-40 minutes each, then the mechanism)
+$S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
 # #21 Figure 4 under the paper's literal fusion (w_base 1, every point blended): 99 points x 256 (~2.7 h)
 $S sweep --set w_base=1.0 --set fusion_points=100 --episodes 256 --out $R/figure4_full_fusion
 # #25 the human models (the walkers' row is table1_socialnav_map; pair across folders with snmap compare)

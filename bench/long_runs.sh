@@ -58,5 +58,7 @@ for p in falcon fast_crowd; do
   $S evaluate --preset $p --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
     --paired-with socialnav_map --out $R/table1_$p
 done
-# #22 SocialNav-Map+'s own ablation
+# #22 SocialNav-Map+'s own ablation (its full method's points are Table I's: the same environment,
+# episodes and digest, so they are copied in rather than run again)
+mkdir -p $R/ablation_plus/points && cp -n $R/table1_socialnav_map/points/socialnav_map_plus-seed*.npz $R/ablation_plus/points/
 $S ablation --method socialnav_map_plus --episodes 1000 --seeds 3 --out $R/ablation_plus

@@ -43,6 +43,15 @@ $S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus --paired-with
 $S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
 # #21 Figure 4 under the paper's literal fusion (w_base 1, every point blended): 99 points x 256 (~2.7 h)
 $S sweep --set w_base=1.0 --set fusion_points=100 --episodes 256 --out $R/figure4_full_fusion
+# #22 SocialNav-Map+ on the other presets (about 1.5 h each)
+for p in falcon fast_crowd; do
+  $S evaluate --preset $p --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
+    --paired-with socialnav_map --out $R/table1_$p
+done
+# #22 SocialNav-Map+'s own ablation (its full method's points are Table I's: the same environment,
+# episodes and digest, so they are copied in rather than run again)
+mkdir -p $R/ablation_plus/points && cp -n $R/table1_socialnav_map/points/socialnav_map_plus-seed*.npz $R/ablation_plus/points/
+$S ablation --method socialnav_map_plus --episodes 1000 --seeds 3 --out $R/ablation_plus
 # #25 the human models (the walkers' row is table1_socialnav_map; pair across folders with snmap compare)
 for m in social_force orca; do
   $S evaluate --humans-model $m --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
@@ -53,12 +62,3 @@ for o in fov noisy; do
   $S evaluate --observe $o --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
     --paired-with socialnav_map --out $R/observe-$o
 done
-# #22 SocialNav-Map+ on the other presets (about 1.5 h each)
-for p in falcon fast_crowd; do
-  $S evaluate --preset $p --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
-    --paired-with socialnav_map --out $R/table1_$p
-done
-# #22 SocialNav-Map+'s own ablation (its full method's points are Table I's: the same environment,
-# episodes and digest, so they are copied in rather than run again)
-mkdir -p $R/ablation_plus/points && cp -n $R/table1_socialnav_map/points/socialnav_map_plus-seed*.npz $R/ablation_plus/points/
-$S ablation --method socialnav_map_plus --episodes 1000 --seeds 3 --out $R/ablation_plus

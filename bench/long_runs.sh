@@ -45,7 +45,7 @@ $S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seed
 $S sweep --set w_base=1.0 --set fusion_points=100 --episodes 256 --out $R/figure4_full_fusion
 # #22 SocialNav-Map+ on the other presets (about 1.5 h each)
 for p in falcon fast_crowd; do
-  $S evaluate --preset $p --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
+  $S evaluate --preset $p --methods astar,orca,orca_falcon,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
     --paired-with socialnav_map --out $R/table1_$p
 done
 # #22 SocialNav-Map+'s own ablation (its full method's points are Table I's: the same environment,

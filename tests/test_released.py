@@ -403,7 +403,7 @@ def test_the_committed_table2_points_are_found_by_the_command_that_made_them():
 
 
 
-def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose():
+def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose(monkeypatch):
     """SocialNav-Map+'s definition is the one measured on the development seeds (the committed
     points of docs/results/dev-turning carry its digest) and ``socialnav_map_plus/locked`` is the
     method as first shipped (its Table I points, written before the turning switches, load under
@@ -430,3 +430,19 @@ def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose():
         m = "socialnav_map_plus/locked"
         assert point_path(root / "table1_socialnav_map/points", m, seed, fp + method_digest(env, m, none)).exists(), seed
     assert method_digest(env, "socialnav_map_plus", none) != method_digest(env, "socialnav_map_plus/locked", none)
+    # the replayed crowds' and the no-humans rows (other environments, the CLI's own flags, with
+    # the paths as the commands gave them: relative to the project root)
+    monkeypatch.chdir(root.parent.parent)
+    from experiments.cli import build_parser
+    from experiments.flags import build_env
+
+    # (one replayed scene and the presets' rows: a replayed scene takes seconds to build, a map file more)
+    rows = {"replay-plus/zara1": ["--scenario", "ethucy:envs/data/ethucy/zara1", "--episodes", "500"],
+            "nohumans-plans/apartments": ["--humans", "0", "--episodes", "1000"],
+            "nohumans-plans/buildings": ["--scenario", "buildings", "--humans", "0", "--episodes", "500"]}
+    for folder, flags in rows.items():
+        args = build_parser().parse_args(["evaluate", *flags])
+        env = build_env(args)
+        fp = fingerprint(env, args.episodes, none)
+        for m in ("socialnav_map_plus", "socialnav_map_plus/locked"):
+            assert point_path(root / folder / "points", m, 0, fp + method_digest(env, m, none)).exists(), (folder, m)

@@ -402,7 +402,6 @@ def test_the_committed_table2_points_are_found_by_the_command_that_made_them():
     assert fingerprint(env, 1000, parse_set(["turn_lock=false"])) != fp
 
 
-
 def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose(monkeypatch):
     """SocialNav-Map+'s definition is the one measured on the development seeds (the committed
     points of docs/results/dev-turning carry its digest) and ``socialnav_map_plus/locked`` is the

@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+import jax
 import jax.numpy as jnp
 
 from envs.config import CameraConfig
@@ -54,10 +55,14 @@ def np_caster(cam, heights, res, pose, hxy, hvalid, hr, hh, step=0.002):
     return out
 
 
+# jitted as the simulator calls it: run op by op, each call compiled a hundred small programs
+_render_depth = jax.jit(render_depth, static_argnums=(0, 2, 6, 7))
+
+
 def render(cam, heights, pose, hxy=None, hvalid=None):
     hxy = np.zeros((1, 2), np.float32) if hxy is None else hxy
     hvalid = np.zeros(1, bool) if hvalid is None else hvalid
-    return np.asarray(render_depth(cam, jnp.asarray(heights), RES, jnp.asarray(pose, jnp.float32),
+    return np.asarray(_render_depth(cam, jnp.asarray(heights), RES, jnp.asarray(pose, jnp.float32),
                                    jnp.asarray(hxy, jnp.float32), jnp.asarray(hvalid), 0.3, 1.7))
 
 
@@ -168,6 +173,11 @@ def test_human_occludes():
     np.testing.assert_array_equal(d_inv, d_no)
 
 
+def _column_cells(*args):
+    from envs import raycast
+
+    return jax.jit(raycast.column_cells, static_argnums=(1, 4))(*args)
+
 
 def _crossings(origin, heading, n=120):
     """The caster's first n grid-line crossings [w, n] of each column ray (m, merged), and the
@@ -179,7 +189,7 @@ def _crossings(origin, heading, n=120):
     th = jnp.float32(heading) + jnp.asarray(alpha, jnp.float32)
     dirs = jnp.stack([jnp.cos(th), jnp.sin(th)], -1)
     x0, y0 = (jnp.float32(v) for v in origin)
-    t, _ = raycast.column_cells(jnp.zeros((40, 40)), RES, (x0, y0), dirs, n)
+    t, _ = _column_cells(jnp.zeros((40, 40)), RES, (x0, y0), dirs, n)
     return np.asarray(t), np.asarray(dirs, np.float64), (float(x0), float(y0))
 
 
@@ -221,12 +231,13 @@ def test_the_merge_is_the_sort_of_both_lists_bit_for_bit():
 
     rng = np.random.default_rng(5)
     k = jnp.arange(120, dtype=jnp.float32)[None]
+    one_list = jax.jit(lambda p, d: raycast.line_crossings(*raycast.axis_lines(p, d, RES), RES, k))
     for _ in range(40):
         origin = (rng.uniform(0, 2), rng.uniform(0, 2))
         t, dirs, _ = _crossings(origin, rng.uniform(-math.pi, math.pi))
         lists = []
         for p, d in zip(origin, jnp.asarray(dirs, jnp.float32).T):
-            lists.append(np.asarray(raycast.line_crossings(*raycast.axis_lines(jnp.float32(p), d, RES), RES, k)))
+            lists.append(np.asarray(one_list(jnp.float32(p), d)))
         np.testing.assert_array_equal(t, np.sort(np.concatenate(lists, 1), 1)[:, :120])
 
 
@@ -243,7 +254,7 @@ def test_the_rank_counts_ties_as_searchsorted_does():
     mid = 0.5 * (lst[:, 1:] + lst[:, :-1])
     v = jnp.concatenate([lst, mid, lst[:, -1:] * 2, jnp.zeros((8, 1)), jnp.full((8, 1), jnp.inf)], 1)
     for right in (False, True):
-        got = np.asarray(raycast.crossing_rank(v, b, s, g, safe, RES, n, right))
+        got = np.asarray(jax.jit(raycast.crossing_rank, static_argnums=(5, 6, 7))(v, b, s, g, safe, RES, n, right))
         want = np.stack([np.searchsorted(np.asarray(lst[i]), np.asarray(v[i]), side="right" if right else "left")
                          for i in range(8)])
         np.testing.assert_array_equal(got, want)

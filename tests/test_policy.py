@@ -20,8 +20,13 @@ CAM = CameraConfig(width=24, height=18)
 PCFG = PolicyConfig.for_camera(CAM, map_cells=256, window_cells=64, max_humans=3)
 
 
+# jitted as the simulator and the policy call them (op by op a call compiled ~100 small programs)
+_render_depth = jax.jit(render_depth, static_argnums=(0, 2, 6, 7))
+_project_depth = jax.jit(projection.project_depth, static_argnums=(3,))
+
+
 def depth_of(heights, pose, cam=CAM, res=0.05):
-    return render_depth(cam, jnp.asarray(heights), res, jnp.asarray(pose, jnp.float32),
+    return _render_depth(cam, jnp.asarray(heights), res, jnp.asarray(pose, jnp.float32),
                         jnp.zeros((1, 2)), jnp.zeros(1, bool), 0.3, 1.7)
 
 
@@ -31,7 +36,7 @@ def test_flat_floor_gives_no_obstacles(tilt):
     cfg = PolicyConfig.for_camera(cam, map_cells=256, window_cells=64)
     hm = np.zeros((400, 400), np.float32)
     pose = jnp.array([10.0, 10.0, 0.4])
-    obst, floor = projection.project_depth(depth_of(hm, pose, cam), pose, pose, cfg)
+    obst, floor = _project_depth(depth_of(hm, pose, cam), pose, pose, cfg)
     assert not np.asarray(obst).any()
     assert np.asarray(floor).sum() > 20
 
@@ -49,7 +54,7 @@ def test_wall_lands_at_its_range_and_bearing(tilt, heading):
     along = (xs - start[0]) * math.cos(heading) + (ys - start[1]) * math.sin(heading)
     hm[along >= 2.0] = 2.5
     pose = jnp.asarray(start, jnp.float32)
-    obst, _ = projection.project_depth(depth_of(hm, pose, cam), pose, pose, cfg)
+    obst, _ = _project_depth(depth_of(hm, pose, cam), pose, pose, cfg)
     rr, cc = np.nonzero(np.asarray(obst))
     assert len(rr) > 5
     # start-anchored map frame: the wall is at map x = centre + 2 m, whatever the heading

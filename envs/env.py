@@ -91,6 +91,33 @@ class SocialNavEnv(Env):
         self.depth_obs = True  # observe() renders the camera (False: obs has no "depth")
         self._blind = None
 
+    def _identity(self):
+        """What this environment's programs depend on: its config, whether it renders depth, and
+        the arrays it holds (the fixed plan, the replayed tracks) by content. Environments built
+        alike compare equal, so a second one (each ``snmap`` command builds its own) is served the
+        first one's traced and compiled programs (the rollout's program cache, jax's trace cache)
+        instead of tracing and lowering them again (15-30 s a pool program)."""
+        arrays = self.__dict__.get("_arrays")
+        if arrays is None:
+            import hashlib
+
+            import numpy as np
+
+            def digest(a):
+                a = np.asarray(a)
+                return a.shape, str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest()
+
+            held = [self.fixed_heights, *(self.replay or ())]
+            arrays = tuple(None if a is None else digest(a) for a in held)
+            self._arrays = arrays
+        return self.cfg, arrays, self.depth_obs
+
+    def __eq__(self, other):
+        return type(other) is type(self) and self._identity() == other._identity()
+
+    def __hash__(self):
+        return hash(self._identity())
+
     def without_depth(self) -> "SocialNavEnv":
         """This environment with no depth image in its observations: the same episodes, humans
         and robot motion (rendering draws nothing from the state's key), without the camera's

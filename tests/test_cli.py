@@ -216,16 +216,22 @@ def test_render_writes_an_animated_gif_with_a_metrics_frame(tmp_path, capsys):
 
 
 def test_set_values_reach_the_policy(tmp_path):
+    import csv
+
+    # fast_crowd, 2 slots per device, not recorded: the paired test's socialnav_map program (the
+    # hyperparameters are traced, so --set needs no program of its own)
     common = ["evaluate", "--methods", "socialnav_map", "--preset", "fast_crowd", "--episodes", "3",
-              "--batch", "3", "--seed", "5", "--save-episodes"]
+              "--batch", "4", "--seed", "5"]
     assert main(common + ["--out", str(tmp_path / "a")]) == 0
     assert main(common + ["--out", str(tmp_path / "b"), "--set", "r_human=0.5", "--set", "pred_width=0.5"]) == 0
     ra = json.loads((tmp_path / "a" / "results.json").read_text())
     rb = json.loads((tmp_path / "b" / "results.json").read_text())
     assert ra["hyperparameters"]["r_human"] == 0.25 and rb["hyperparameters"]["r_human"] == 0.5
-    ta = np.load(tmp_path / "a" / "episodes-socialnav_map.npz")["actions"]
-    tb = np.load(tmp_path / "b" / "episodes-socialnav_map.npz")["actions"]
-    assert (ta != tb).any()  # bigger human disks change what the robot does
+    ea, eb = (list(csv.DictReader((tmp_path / d / "episodes.csv").read_text().splitlines())) for d in "ab")
+    assert [r["episode"] for r in ea] == [r["episode"] for r in eb]  # the same episodes
+    # bigger human disks change what the robot does: some episode ends elsewhere, later or nearer someone
+    assert any((x["path_m"], x["steps"], x["min_human_m"]) != (y["path_m"], y["steps"], y["min_human_m"])
+               for x, y in zip(ea, eb))
 
 
 def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):

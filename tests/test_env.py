@@ -162,6 +162,30 @@ def test_humans_keep_apart(random_rollouts, env):
     assert closest >= 2 * env.cfg.humans.radius_m + 0.05 - 1e-5, closest
 
 
+def test_environments_built_alike_are_equal_and_share_their_programs(env):
+    """Equal config, depth and held arrays (by content) make equal environments, so a second
+    command's environment is served the first one's programs; any difference, a single map
+    cell included, makes another environment and another program."""
+    import dataclasses
+
+    from envs import rollout
+    from envs.baselines.astar import astar
+
+    twin = SocialNavEnv(SMALL)
+    assert twin == env and hash(twin) == hash(env) and twin is not env
+    assert twin.without_depth() == env.without_depth() != env
+    assert SocialNavEnv(dataclasses.replace(SMALL, max_steps=SMALL.max_steps + 1)) != env
+    hm = np.zeros((128, 128), np.float32)
+    wall = hm.copy()
+    wall[40, 70] = 2.5
+    fixed = SocialNavEnv(SMALL, heights=hm)
+    assert fixed == SocialNavEnv(SMALL, heights=hm.copy()) and fixed != env
+    assert fixed != SocialNavEnv(SMALL, heights=wall)
+    pol = astar(env.res)
+    assert rollout._programs(twin, pol, False, 2, 1) is rollout._programs(env, pol, False, 2, 1)
+    assert rollout._programs(fixed, pol, False, 2, 1) is not rollout._programs(env, pol, False, 2, 1)
+
+
 def test_step_compiles_once(env):
     traces = []
 

@@ -126,9 +126,13 @@ CHANGES = {"no_intermediate_goal": "a goal outside the planning window is aimed 
                                    "only"}
 
 
+def _pct(x) -> str:
+    return f"{round(100 * x, 1) + 0.0:.1f}"  # + 0.0: an interval's -1e-17 edge prints 0.0, not -0.0
+
+
 def _acts(m) -> str:
-    return (f"on the full method's own episodes it would act otherwise at {100 * m['pooled']:.1f}% of the steps "
-            f"(per episode {100 * m['mean']:.1f} [{100 * m['ci95'][0]:.1f}, {100 * m['ci95'][1]:.1f}], "
+    return (f"on the full method's own episodes it would act otherwise at {_pct(m['pooled'])}% of the steps "
+            f"(per-episode mean {_pct(m['mean'])}% [{_pct(m['ci95'][0])}, {_pct(m['ci95'][1])}], "
             f"{m['episodes']} episodes)")
 
 

@@ -147,6 +147,7 @@ def test_rows_that_do_not_reproduce_get_their_mechanism_line():
     md = table2.markdown(rep)
     notes = [ln for ln in md.splitlines() if ln.startswith("- ")]
     assert len(notes) == 1 and notes[0].startswith("- w/o History Prediction (contradicts): humans are predicted")
-    assert "otherwise at 2.0% of the steps (per episode 3.0 [2.0, 4.0], 64 episodes)" in notes[0]
+    assert "otherwise at 2.0% of the steps (per-episode mean 3.0% [2.0, 4.0], 64 episodes)" in notes[0]
+    assert table2._pct(-1e-18) == "0.0" and table2._pct(0.0123) == "1.2"  # no "-0.0" at an interval's edge
     assert not [ln for ln in table2.markdown(table2.report(_csv(finals), ["socialnav_map"])).splitlines()
                 if ln.startswith("- ")]

@@ -57,35 +57,44 @@ def test_a_perfect_detector_without_memory_is_the_fov_tier(fov):
     np.testing.assert_array_equal(xy[valid], true[valid])
 
 
-def test_tracks_hold_the_last_detection_for_track_steps_then_end(fov):
+def test_detections_have_their_rate_and_noise_and_tracks_hold_them_for_track_steps():
+    """One noisy run (detect_prob 0.7, position noise 0.1 m, tracks kept K = 3 steps): a fresh
+    detection is a step whose observed position is not the one held from the step before (noise
+    makes every detection a new position); detections happen only in view, at rate 0.7 of the
+    in-view steps, with N(0, 0.1^2) errors; a track is observed exactly while its last detection
+    is at most K steps old, holding that detection's position."""
     K = 3
-    xy, valid, true, vis, live = _run("noisy", NoisyObsConfig(position_std_m=0.0, heading_std_rad=0.0,
-                                                              detect_prob=1.0, track_steps=K))
+    xy, valid, true, vis, live = _run("noisy", NoisyObsConfig(position_std_m=0.1, heading_std_rad=0.0, detect_prob=0.7,
+                                                              track_steps=K))
+    E, T1, N = valid.shape
+    held_prev = np.zeros_like(valid)
+    held_prev[:, 1:] = valid[:, :-1] & valid[:, 1:] & (xy[:, 1:] == xy[:, :-1]).all(-1)
+    fresh = valid & ~held_prev
+    run = live.copy()  # the steps of running episodes (a finished one's later steps repeat its last)
+    assert not (fresh & ~vis & run).any()  # only humans in view are detected
+    n_vis = (vis & run).sum()
+    assert n_vis > 100
+    rate = (fresh & vis & run).sum() / n_vis
+    assert abs(rate - 0.7) < 4 * np.sqrt(0.7 * 0.3 / n_vis), rate
+    err = (xy - true)[fresh & run].ravel()  # within 4 standard errors of the std and the mean
+    assert abs(err.std() - 0.1) < 4 * 0.1 / np.sqrt(2 * err.size) and abs(err.mean()) < 4 * 0.1 / np.sqrt(err.size)
     held = 0
-    for e in range(valid.shape[0]):
-        for i in range(valid.shape[2]):
+    for e in range(E):
+        for i in range(N):
             last = None  # step of the last detection
-            for t in range(T + 1):
-                if not live[e, t, i]:  # the episode ended
+            for t in range(T1):
+                if not run[e, t, i]:
                     break
-                if vis[e, t, i]:
+                if fresh[e, t, i]:
                     last = t
                 want = last is not None and t - last <= K
                 assert valid[e, t, i] == want, (e, i, t)
                 if want:
-                    np.testing.assert_array_equal(xy[e, t, i], true[e, last, i])
+                    np.testing.assert_array_equal(xy[e, t, i], xy[e, last, i])
                     held += t > last
     assert held > 5  # tracks outlived their detections
 
 
-def test_detection_probability_and_position_noise_have_their_rates():
-    xy, valid, true, vis, live = _run("noisy", NoisyObsConfig(position_std_m=0.1, heading_std_rad=0.0, detect_prob=0.7,
-                                                              track_steps=0))
-    valid, vis = valid & live, vis & live  # the steps of running episodes: each a fresh draw
-    assert vis.sum() > 100
-    rate = valid.sum() / vis.sum()  # detected, of those in view
-    assert abs(rate - 0.7) < 4 * np.sqrt(0.7 * 0.3 / vis.sum()) and not (valid & ~vis).any()
-    err = (xy - true)[valid].ravel()  # within 4 standard errors of the std and the mean
-    assert abs(err.std() - 0.1) < 4 * 0.1 / np.sqrt(2 * err.size) and abs(err.mean()) < 4 * 0.1 / np.sqrt(err.size)
+def test_a_detector_that_never_fires_observes_nobody():
     none = _run("noisy", NoisyObsConfig(detect_prob=0.0))
     assert not none[1].any()

@@ -38,8 +38,8 @@ $S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus/no_turn_towar
   --paired-with socialnav_map_plus/locked --seed 100 --episodes 512 --out $R/dev-turning/seed100
 $S evaluate --methods socialnav_map_plus/locked,socialnav_map_plus --paired-with socialnav_map_plus/locked --seed 101 \
   --episodes 512 --out $R/dev-turning/seed101
-# #21 Table II for both full methods, 3,000 paired episodes each (the socialnav_map half and the
-# released seeds 0-1 are committed; the released points take 25-40 minutes each, then the mechanism)
+# #21 Table II for both full methods, 3,000 paired episodes each, with the mechanism (complete and
+# committed: loads every point and rewrites docs/results/table2 in about 20 s)
 $S ablation --method socialnav_map,socialnav_map/released --episodes 1000 --seeds 3 --mechanism 256 --out $R/table2
 # #21 Figure 4 under the paper's literal fusion (w_base 1, every point blended): 99 points x 256 (~2.7 h)
 $S sweep --set w_base=1.0 --set fusion_points=100 --episodes 256 --out $R/figure4_full_fusion

@@ -10,12 +10,14 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import hashlib
 import io
 from math import ceil as math_ceil
 
 import flax.struct
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Failed to import warp"
     from brax.envs.base import Env, State
@@ -99,10 +101,6 @@ class SocialNavEnv(Env):
         instead of tracing and lowering them again (15-30 s a pool program)."""
         arrays = self.__dict__.get("_arrays")
         if arrays is None:
-            import hashlib
-
-            import numpy as np
-
             def digest(a):
                 a = np.asarray(a)
                 return a.shape, str(a.dtype), hashlib.sha256(a.tobytes()).hexdigest()

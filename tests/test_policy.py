@@ -10,18 +10,17 @@ import jax.numpy as jnp
 
 from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
 from envs.env import SocialNavEnv
-from envs.raycast import render_depth
 from experiments.reference import ReferencePolicy
 from sncore import coords, dynamic, prediction, projection
 from sncore import policy as snm
 from sncore.config import Hyper, PolicyConfig, parse_set
+from tests.test_raycast import _render_depth
 
 CAM = CameraConfig(width=24, height=18)
 PCFG = PolicyConfig.for_camera(CAM, map_cells=256, window_cells=64, max_humans=3)
 
 
-# jitted as the simulator and the policy call them (op by op a call compiled ~100 small programs)
-_render_depth = jax.jit(render_depth, static_argnums=(0, 2, 6, 7))
+# jitted as the policy calls it (op by op a call compiled ~100 small programs); the caster's as its tests jit it
 _project_depth = jax.jit(projection.project_depth, static_argnums=(3,))
 
 

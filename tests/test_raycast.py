@@ -9,6 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.config import CameraConfig
+from envs import raycast
 from envs.raycast import render_depth
 
 RES = 0.05
@@ -173,17 +174,12 @@ def test_human_occludes():
     np.testing.assert_array_equal(d_inv, d_no)
 
 
-def _column_cells(*args):
-    from envs import raycast
-
-    return jax.jit(raycast.column_cells, static_argnums=(1, 4))(*args)
+_column_cells = jax.jit(raycast.column_cells, static_argnums=(1, 4))
 
 
 def _crossings(origin, heading, n=120):
     """The caster's first n grid-line crossings [w, n] of each column ray (m, merged), and the
     x and y lists it merges."""
-    from envs import raycast
-
     cam = CameraConfig(width=16, height=4)
     alpha = raycast.camera_rays(cam)[0]
     th = jnp.float32(heading) + jnp.asarray(alpha, jnp.float32)
@@ -227,8 +223,6 @@ def test_the_crossings_are_every_grid_line_ahead_in_order(origin, heading):
 def test_the_merge_is_the_sort_of_both_lists_bit_for_bit():
     """For random origins and headings the merge equals NumPy's sort of the union of the two
     lists as the caster computes them, to the bit (the ranks count exactly, ties included)."""
-    from envs import raycast
-
     rng = np.random.default_rng(5)
     k = jnp.arange(120, dtype=jnp.float32)[None]
     one_list = jax.jit(lambda p, d: raycast.line_crossings(*raycast.axis_lines(p, d, RES), RES, k))
@@ -244,8 +238,6 @@ def test_the_merge_is_the_sort_of_both_lists_bit_for_bit():
 def test_the_rank_counts_ties_as_searchsorted_does():
     """Ranks of values equal to list entries (ties) and of values between and beyond them: the
     count below (left) or at most (right), as np.searchsorted gives them."""
-    from envs import raycast
-
     rng = np.random.default_rng(6)
     d = jnp.asarray(np.stack([np.cos(a) for a in rng.uniform(-math.pi, math.pi, 8)]), jnp.float32)
     b, s, g, safe = raycast.axis_lines(jnp.float32(rng.uniform(0, 2)), d, RES)

@@ -80,6 +80,36 @@ def _read_rows(out: pathlib.Path):
     return rows
 
 
+def read_points(out) -> dict:
+    """A sweep folder's finished points as {(r_human, alpha): {metric: [E] per-episode values}}
+    (every point on the same episodes, in the same order)."""
+    return {(float(d["r_human"]), float(d["alpha"])): {k: np.asarray(d[k]) for k in METRICS}
+            for d in _read_rows(pathlib.Path(out)).values()}
+
+
+def alpha_effect(points, lo: float = 0.0, hi: float = 1.0, metric: str = "Final", seed_of=None) -> list:
+    """Does alpha matter? Per r_human of a grid (``read_points``' dict; rows missing either end
+    are left out): the paired difference ``metric`` at alpha ``hi`` minus at ``lo`` on the same
+    episodes (``stats.paired``: mean, 95% normal interval, p), the spread of the row's point means
+    (max - min over its alphas) and the number of episodes whose value differs anywhere along the
+    row (0: the row is one run). Values as stored (Final a fraction). ``seed_of``: [E] seed of
+    each episode (default: one seed)."""
+    from experiments.stats import paired
+
+    out = []
+    for r in sorted({r for r, _ in points}):
+        row = {a: points[(r, a)][metric] for (rr, a) in points if rr == r}
+        if lo not in row or hi not in row:
+            continue
+        stack = np.stack([row[a] for a in sorted(row)])  # [alphas, E]
+        so = np.zeros(stack.shape[1], np.int64) if seed_of is None else np.asarray(seed_of)
+        means = stack.mean(axis=1)
+        out.append({"r_human": r, "alphas": len(row), "paired": paired(row[hi], row[lo], so),
+                    "spread": float(means.max() - means.min()),
+                    "episodes_differ": int((stack != stack[:1]).any(axis=0).sum())})
+    return out
+
+
 def _row(r, a, per, seed_of):
     from experiments.stats import summarise
 
@@ -139,6 +169,37 @@ def figures(rows, rs, als, best):
     ax.set_title("Final Score (like the paper's Figure 4)", fontsize=9)
     fig.tight_layout()
     return heat, fig
+
+
+def compare_heatmaps(grids: dict, rs, als):
+    """Several grids' Final (x100) side by side on one colour scale: ``grids`` maps a title to
+    sweep.csv's rows (Final as a fraction); each panel marks its best point (star) and the
+    paper's (circle). Grid points without a row are blank. Returns the matplotlib figure."""
+    import matplotlib.pyplot as plt
+
+    Zs = {}
+    for name, rows in grids.items():
+        Z = np.full((len(rs), len(als)), np.nan)
+        for row in rows:
+            Z[rs.index(row["r_human"]), als.index(row["alpha"])] = 100 * row["Final"]
+        Zs[name] = Z
+    vmin = min(np.nanmin(Z) for Z in Zs.values())
+    vmax = max(np.nanmax(Z) for Z in Zs.values())
+    fig, axes = plt.subplots(1, len(Zs), figsize=(5.2 * len(Zs), 4.2), dpi=110, squeeze=False)
+    ext = [als[0] - 0.5 * _step(als), als[-1] + 0.5 * _step(als), rs[0] - 0.5 * _step(rs), rs[-1] + 0.5 * _step(rs)]
+    for ax, (name, Z) in zip(axes[0], Zs.items()):
+        im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax, extent=ext)
+        bi = np.unravel_index(np.nanargmax(Z), Z.shape)  # the first of a tie, in row-major order
+        ax.plot([als[bi[1]]], [rs[bi[0]]], marker="*", color="red", markersize=14,
+                label=f"best ({rs[bi[0]]:g}, {als[bi[1]]:g}): {Z[bi]:.1f}")
+        ax.plot([PAPER_POINT[1]], [PAPER_POINT[0]], marker="o", mfc="none", color="white", markersize=10,
+                label=f"paper {PAPER_POINT}")
+        ax.set_xlabel("alpha")
+        ax.set_ylabel("r_human (m)")
+        ax.set_title(name, fontsize=9)
+        ax.legend(fontsize=7, loc="upper right")
+    fig.colorbar(im, ax=list(axes[0]), label="Final (x100)")
+    return fig
 
 
 def _step(v):

@@ -101,6 +101,7 @@ def test_paper_figures_notebook_says_what_is_missing(tmp_path, monkeypatch):
     ns, printed, figs = _run_cells(PAPER_NB)
     assert ns["rep"] == {} and ns["rows"] == [] and figs == 0
     assert "not run yet: snmap ablation" in printed[1] and "not run yet: snmap sweep" in printed[3]
+    assert "not run yet: snmap sweep --set w_base=1.0 --set fusion_points=100" in printed[5]
 
 
 def test_figure4_sweep_rows_recompute_from_the_points():

@@ -322,3 +322,73 @@ def test_replayed_pedestrians_follow_their_table_and_face_their_motion():
     # t=0 heads +x (to row 1); t=1 stands (row 2 = row 1): keeps +x; t=2..: up; at the end, the last motion
     np.testing.assert_allclose(heads, [0.0, 0.0, math.pi / 2, math.pi / 2, math.pi / 2, math.pi / 2, math.pi / 2],
                                atol=1e-6)
+
+
+def test_the_descent_picks_the_lowest_of_the_3x3_cells_first_in_row_major_order():
+    """``_neighbours`` against a brute force on integer fields (many ties), at the edges too."""
+    from envs.humans import _neighbours
+
+    rng = np.random.default_rng(7)
+    nb = jax.jit(jax.vmap(_neighbours, in_axes=(None, 0, 0)))
+    for trial in range(4):
+        fld = rng.integers(0, 4, size=(9, 11)).astype(np.float32)
+        rs, cs = np.meshgrid(np.arange(9), np.arange(11), indexing="ij")
+        got_r, got_c = (np.asarray(x) for x in nb(jnp.asarray(fld), jnp.asarray(rs.ravel()), jnp.asarray(cs.ravel())))
+        for k, (r, c) in enumerate(zip(rs.ravel(), cs.ravel())):
+            cells = [(min(max(r + dr, 0), 8), min(max(c + dc, 0), 10)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+            best = min(cells, key=lambda rc: fld[rc])  # min keeps the first of equal values
+            assert (got_r[k], got_c[k]) == best, (trial, r, c)
+
+
+def test_init_starts_every_walker_still_at_its_first_point_and_unblocked():
+    ep = _episode([((1.0, 1.0), (1.0, 3.0), (3.0, 3.0)), ((3.0, 3.0), (1.0, 1.0), (3.0, 1.0))], valid=[True, True, False])
+    hs = init_humans(jax.random.PRNGKey(0), ep, NS(humans=HumanConfig()))
+    assert hs.vel.shape == (N, 2) and hs.vel.dtype == jnp.float32 and not np.asarray(hs.vel).any()
+    assert not np.asarray(hs.waited).any() and not np.asarray(hs.finished).any()
+    np.testing.assert_array_equal(np.asarray(hs.present), [True, True, False])
+    np.testing.assert_array_equal(np.asarray(hs.target), [1, 1, 1])
+
+
+def _np_step(fld, start, speed, n_sub):
+    """A walker's step on an open floor in NumPy: n_sub sub-steps of speed / n_sub, each toward the
+    lowest of the 3 x 3 coarse cells around the current point, snapping onto that cell's centre
+    when it is within the sub-step."""
+    xy = np.asarray(start, np.float64)
+    for _ in range(n_sub):
+        r, c = (min(max(int(np.round(v / CELL)), 0), G - 1) for v in (xy[1], xy[0]))
+        cells = [(min(max(r + dr, 0), G - 1), min(max(c + dc, 0), G - 1)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+        rk, ck = min(cells, key=lambda rc: fld[rc])
+        d = np.array([ck, rk]) * CELL - xy
+        dist = np.linalg.norm(d)
+        xy = xy + d if dist <= speed / n_sub else xy + d / max(dist, 1e-9) * (speed / n_sub)
+    return xy
+
+
+def test_a_step_is_three_sub_steps_of_the_descent_against_numpy():
+    """One walker's step from points near coarse-cell centres toward random goals and toward goals
+    one cell off an axis (a diagonal cell, then straight on: the route turns inside the step),
+    against ``_np_step`` with three sub-steps; in several of these cases two or four sub-steps
+    end elsewhere."""
+    hc = HumanConfig(**INSTANT)
+    rng = np.random.default_rng(11)
+    cases = [(np.round(rng.uniform(0.6, 4.2, 2) / CELL) * CELL + rng.uniform(-0.02, 0.02, 2), rng.uniform(0.6, 4.2, 2),
+              rng.uniform(0.05, 0.25)) for _ in range(6)]
+    for sx, sy, swap in [(1, 1, False), (-1, 1, True), (1, -1, True), (-1, -1, False), (1, 1, True), (-1, 1, False)]:
+        # a goal one cell off the axis: a diagonal step, then straight on (the turn inside the first step)
+        off = np.array([sx * 12, sy * 1])[::-1 if swap else 1] * CELL
+        start = np.array([2.4, 2.4]) + rng.uniform(-0.02, 0.02, 2)
+        cases.append((start, start + off, rng.uniform(0.08, 0.2)))
+    # 2.75 sub-steps from the goal's cell centre: two sub-steps toward it, the third snaps onto it
+    cases += [(np.array([2.455, 1.6]), np.array([2.4, 1.6]), 0.06), (np.array([3.2, 2.89]), np.array([3.2, 3.0]), 0.12)]
+    step = jax.jit(lambda hs, ep: step_humans(jax.random.PRNGKey(0), hs, ep, jnp.asarray(FAR),
+                                              NS(humans=hc, robot=RobotConfig()), RES, F).xy)
+    differ = {2: 0, 4: 0}
+    for start, goal, speed in cases:
+        ep = _episode([(start, goal, goal)], speed=speed)
+        got = np.asarray(step(_state(ep, stand=0), ep))[0]
+        fld = _field(goal)
+        want = _np_step(fld, start, speed, 3)
+        np.testing.assert_allclose(got, want, atol=2e-5, err_msg=f"{start} -> {goal} at {speed}")
+        for k in differ:
+            differ[k] += np.linalg.norm(_np_step(fld, start, speed, k) - want) > 1e-3
+    assert differ[2] >= 3 and differ[4] >= 4, differ

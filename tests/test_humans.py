@@ -78,7 +78,9 @@ def _roller(hc, robot_seen=True):
 
     def roll(ep, hs, robot):
         def body(hs, k):
-            hs = step_humans(k, hs, ep, robot, cfg, RES, F, robot_seen=robot_seen)
+            # (seen: the default, as the environment's own call relies on it)
+            kw = {} if robot_seen else {"robot_seen": False}
+            hs = step_humans(k, hs, ep, robot, cfg, RES, F, **kw)
             return hs, (hs.xy, hs.heading, hs.target, hs.stand, hs.waited, hs.finished)
         return jax.lax.scan(body, hs, jax.random.split(jax.random.PRNGKey(3), T))[1]
 
@@ -257,17 +259,18 @@ def _wrap(a):
     return (np.asarray(a) + math.pi) % (2 * math.pi) - math.pi
 
 
-@pytest.mark.parametrize("path,h0,sign", [(0.0, math.pi / 2, -1), (0.0, -2.0, 1), (0.0, 3.0, -1),
-                                          (math.pi, -2.6, -1), (math.pi, 2.0, 1)])
-def test_a_walker_turns_in_place_the_short_way_then_walks(path, h0, sign):
-    """The path heads ``path`` (+x or -x). Facing h0 the body turns 4.77 degrees a step toward it
-    the short way (from -2.6 rad to pi: down, across -pi) and walks from the first step that
-    starts within 0.1 rad of the path (turning on, by at most 4.77 degrees, as it walks)."""
-    hc = HumanConfig(turn_deg=4.77, turn_tol_rad=0.1, stand_min_steps=0, stand_max_steps=0)
+@pytest.mark.parametrize("path,h0,sign,deg", [(0.0, math.pi / 2, -1, 4.77), (0.0, -2.0, 1, 4.77), (0.0, 3.0, -1, 4.77),
+                                              (math.pi, -2.6, -1, 4.77), (math.pi, 2.0, 1, 4.77), (0.0, 0.3, -1, 0.8)])
+def test_a_walker_turns_in_place_the_short_way_then_walks(path, h0, sign, deg):
+    """The path heads ``path`` (+x or -x). Facing h0 the body turns ``deg`` (4.77) degrees a step
+    toward it the short way (from -2.6 rad to pi: down, across -pi) and walks from the first step
+    that starts within 0.1 rad of the path (turning on, by at most ``deg``, as it walks); a turn
+    rate under a degree a step turns too."""
+    hc = HumanConfig(turn_deg=deg, turn_tol_rad=0.1, stand_min_steps=0, stand_max_steps=0)
     route = ((1.0, 2.0), (4.0, 2.0), (4.0, 4.0)) if path == 0.0 else ((4.0, 2.0), (1.0, 2.0), (1.0, 4.0))
     ep = _episode([route])
     r = _roll(hc, ep, _state(ep, heading=h0))
-    turn = math.radians(4.77)
+    turn = math.radians(deg)
     n = math.ceil((abs(float(_wrap(path - h0))) - 0.1) / turn)  # steps that start more than 0.1 rad off
     assert n >= 2
     assert np.all(r.moves[:n, 0] == 0.0), r.moves[:n + 2, 0]
@@ -392,3 +395,40 @@ def test_a_step_is_three_sub_steps_of_the_descent_against_numpy():
         for k in differ:
             differ[k] += np.linalg.norm(_np_step(fld, start, speed, k) - want) > 1e-3
     assert differ[2] >= 3 and differ[4] >= 4, differ
+
+
+def _np_step_blocked(fld, start, speed, blocked):
+    """``_np_step`` (three sub-steps) where the fine cells ``blocked`` (row, col) may hold no
+    walker: a sub-step whose point is blocked snaps onto the route's next coarse centre when that
+    is within 1.5 sub-steps, and otherwise stays."""
+    xy, sub = np.asarray(start, np.float64), speed / 3
+    for _ in range(3):
+        r, c = (min(max(int(np.round(v / CELL)), 0), G - 1) for v in (xy[1], xy[0]))
+        cells = [(min(max(r + dr, 0), G - 1), min(max(c + dc, 0), G - 1)) for dr in (-1, 0, 1) for dc in (-1, 0, 1)]
+        rk, ck = min(cells, key=lambda rc: fld[rc])
+        tgt = np.array([ck, rk]) * CELL
+        d = tgt - xy
+        dist = np.linalg.norm(d)
+        cand = tgt if dist <= sub else xy + d / dist * sub
+        if (int(np.round(cand[1] / RES)), int(np.round(cand[0] / RES))) in blocked:
+            cand = tgt if dist <= 1.5 * sub else xy
+        xy = cand
+    return xy
+
+
+@pytest.mark.parametrize("speed,passes", [(0.15, False), (0.21, True)])
+def test_a_walker_whose_sub_step_touches_a_wall_snaps_to_the_next_centre_or_waits(speed, passes):
+    """Fine cell (20, 21) (x 1.05 m, y 1.0 m) between the coarse centres x = 1.0 and 1.1 may hold
+    no disk. Walking +x from (1.0, 1.0): at 0.21 m/step the next centre is within 1.5 sub-steps
+    (0.105 m), so the walker snaps onto it and walks on; at 0.15 m/step it is not (0.075 m), so it
+    waits where it is, step after step."""
+    clear = np.asarray(CLEAR).copy()
+    clear[20, 21] = 0.0
+    ep = _episode([((1.0, 1.0), (3.0, 1.0), (3.0, 3.0))], speed=speed)._replace(clear_m=jnp.asarray(clear))
+    r = _roll(HumanConfig(stand_min_steps=0, stand_max_steps=0, **INSTANT), ep, _state(ep))
+    want = _np_step_blocked(_field((3.0, 1.0)), (1.0, 1.0), speed, {(20, 21)})
+    np.testing.assert_allclose(r.xy[0, 0], want, atol=2e-5)
+    if passes:
+        assert want[0] > 1.1 and r.xy[5, 0, 0] > 1.5
+    else:
+        np.testing.assert_array_equal(r.xy[:, 0], np.broadcast_to([1.0, 1.0], r.xy[:, 0].shape))

@@ -307,7 +307,7 @@ def test_the_body_turns_to_the_route_five_cells_down():
 
 def test_replayed_pedestrians_follow_their_table_and_face_their_motion():
     xy = np.zeros((5, N, 2), np.float32)
-    xy[:, 0] = [[1.0, 1.0], [1.1, 1.0], [1.1, 1.0], [1.1, 1.2], [1.1, 1.4]]  # walks, stops, turns up
+    xy[:, 0] = [[1.0, 1.0], [1.1, 1.0], [1.1, 1.0], [1.1, 1.2], [0.9, 1.2]]  # walks, stops, up, then back (-x)
     xy[:, 1] = [[2.0, 2.0]] * 5
     on = np.ones((5, N), bool)
     on[3:, 1] = False  # leaves at row 3
@@ -320,11 +320,11 @@ def test_replayed_pedestrians_follow_their_table_and_face_their_motion():
         np.testing.assert_array_equal(np.asarray(hs.present), on[min(t, 4)] & [True, True, False])
         heads.append(float(hs.heading[0]))
         prev = hs
-    # without a previous state, the table's last row faces the last motion (up), not the default 0
-    assert float(replay_humans(ep, 4).heading[0]) == pytest.approx(math.pi / 2, abs=1e-6)
-    # t=0 heads +x (to row 1); t=1 stands (row 2 = row 1): keeps +x; t=2..: up; at the end, the last motion
-    np.testing.assert_allclose(heads, [0.0, 0.0, math.pi / 2, math.pi / 2, math.pi / 2, math.pi / 2, math.pi / 2],
-                               atol=1e-6)
+    # without a previous state, the table's last row faces the last motion (-x), not the default 0
+    assert abs(float(replay_humans(ep, 4).heading[0])) == pytest.approx(math.pi, abs=1e-6)
+    # t=0 heads +x (to row 1); t=1 stands (row 2 = row 1): keeps +x; t=2 up (to row 3); t=3, the
+    # row before the last, toward the last (-x); at the end and after it, the last motion
+    np.testing.assert_allclose(np.abs(heads), [0.0, 0.0, math.pi / 2, math.pi, math.pi, math.pi, math.pi], atol=1e-6)
 
 
 def test_the_descent_picks_the_lowest_of_the_3x3_cells_first_in_row_major_order():

@@ -319,6 +319,10 @@ def test_replayed_pedestrians_follow_their_table_and_face_their_motion():
         np.testing.assert_array_equal(np.asarray(hs.xy), xy[min(t, 4)])
         np.testing.assert_array_equal(np.asarray(hs.present), on[min(t, 4)] & [True, True, False])
         heads.append(float(hs.heading[0]))
+        for f in ("target", "stand", "waited", "finished"):  # (the scan carry: the walkers' shapes)
+            v = np.asarray(getattr(hs, f))
+            assert v.shape == (N,) and not v.any(), f
+        assert hs.vel.shape == (N, 2) and not np.asarray(hs.vel).any()
         prev = hs
     # without a previous state, the table's last row faces the last motion (-x), not the default 0
     assert abs(float(replay_humans(ep, 4).heading[0])) == pytest.approx(math.pi, abs=1e-6)

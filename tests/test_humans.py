@@ -436,3 +436,22 @@ def test_a_walker_whose_sub_step_touches_a_wall_snaps_to_the_next_centre_or_wait
         assert want[0] > 1.1 and r.xy[5, 0, 0] > 1.5
     else:
         np.testing.assert_array_equal(r.xy[:, 0], np.broadcast_to([1.0, 1.0], r.xy[:, 0].shape))
+
+
+def test_repelled_walkers_back_off_head_on_and_wait_for_the_robot_as_the_others_do():
+    """``humans.avoidance=repel`` through the walkers' step: two walkers head-on 1.5 m apart are
+    pushed back at the first step (the blocking model walks them on: nobody is within 0.8 m);
+    a reacting walker with the robot 0.9 m ahead stands and gives its waypoint up on the 11th
+    step, and walks at its speed when the robot is far."""
+    kw = dict(react_to_robot=True, stand_min_steps=0, stand_max_steps=0, **INSTANT)
+    ep = _episode([((2.0, 2.0), (4.0, 2.0), (4.0, 4.0)), ((3.5, 2.0), (1.0, 2.0), (1.0, 4.0))])
+    r = _roll(HumanConfig(avoidance="repel", **kw), ep, _state(ep))
+    assert r.xy[0, 0, 0] < 2.0 and r.xy[0, 1, 0] > 3.5
+    r = _roll(HumanConfig(**kw), ep, _state(ep))
+    assert r.xy[0, 0, 0] == pytest.approx(2.09, abs=1e-5) and r.xy[0, 1, 0] == pytest.approx(3.41, abs=1e-5)
+    one = _episode([((1.5, 2.0), (4.0, 2.0), (4.0, 4.0))])
+    r = _roll(HumanConfig(avoidance="repel", **kw), one, _state(one), robot=(2.4, 2.0))
+    assert np.all(r.moves[:11, 0] == 0.0) and r.target[9, 0] == 1 and r.target[10, 0] == 2
+    assert np.all(r.waited[:10, 0] == np.arange(1, 11))
+    r = _roll(HumanConfig(avoidance="repel", **kw), one, _state(one))
+    assert r.moves[0, 0] == pytest.approx(0.09, abs=2e-6) and not r.waited.any()

@@ -455,3 +455,42 @@ def test_repelled_walkers_back_off_head_on_and_wait_for_the_robot_as_the_others_
     assert np.all(r.waited[:10, 0] == np.arange(1, 11))
     r = _roll(HumanConfig(avoidance="repel", **kw), one, _state(one))
     assert r.moves[0, 0] == pytest.approx(0.09, abs=2e-6) and not r.waited.any()
+
+
+@pytest.mark.parametrize("model", ["social_force", "orca"])
+@pytest.mark.parametrize("length", [0.0, 0.8])
+def test_the_walkers_step_hands_the_crowd_models_the_route_and_the_robot(model, length):
+    """``humans.avoidance=social_force|orca`` through the walkers' step equals the model's own
+    step called with the route's proposal (the blocking model's step where nobody blocks), the
+    robot before and after its move, its radius and half axis max(0, L / 2 - r) (0 for a disk),
+    and its heading; the body faces the velocity. Two walkers apart, the robot 0.7 m from one,
+    moving."""
+    from envs import humans as hm
+
+    kw = dict(stand_min_steps=0, stand_max_steps=0, **INSTANT)
+    ep = _episode([((2.0, 2.0), (4.0, 2.0), (4.0, 4.0)), ((2.0, 3.5), (2.0, 1.0), (4.0, 1.0))])
+    hs = _state(ep).replace(vel=jnp.asarray([[0.3, 0.0], [0.0, -0.2], [0.0, 0.0]], jnp.float32))
+    robot, robot_prev, robot_heading = jnp.array([2.5, 2.5]), jnp.array([2.55, 2.45]), 2.3
+    rc = RobotConfig(body_length_m=length)
+    hc = HumanConfig(avoidance=model, **kw)
+
+    def step(h):
+        return step_humans(jax.random.PRNGKey(0), hs, ep, robot, NS(humans=h, robot=rc), RES, F,
+                           robot_prev_xy=robot_prev, robot_heading=robot_heading)
+
+    prop = step(HumanConfig(**kw)).xy  # nobody within reach of the blocking rules: the proposal itself
+    got = step(hc)
+    ref = hm.social_force_step if model == "social_force" else hm.orca_crowd_step
+    half = max(0.0, 0.5 * length - rc.radius_m) if length > 0 else 0.0
+    xy, vel, _ = ref(hs, ep, prop, jnp.asarray([True, True, False]), ep.human_valid, robot, robot_prev, hc, RES,
+                     rc.radius_m, True, robot_half=half, robot_heading=robot_heading)
+    np.testing.assert_array_equal(np.asarray(got.xy), np.asarray(xy))
+    np.testing.assert_array_equal(np.asarray(got.vel), np.asarray(vel))
+    v = np.asarray(vel)
+    moving = np.linalg.norm(v, axis=1) > 1e-3
+    assert moving[:2].all()
+    np.testing.assert_allclose(np.asarray(got.heading)[moving], np.arctan2(v[moving, 1], v[moving, 0]), atol=1e-6)
+    # the robot's motion matters to the model: read as standing still, another step
+    still = ref(hs, ep, prop, jnp.asarray([True, True, False]), ep.human_valid, robot, robot, hc, RES, rc.radius_m,
+                True, robot_half=half, robot_heading=robot_heading)[1]
+    assert not np.array_equal(np.asarray(still), v)

@@ -26,7 +26,7 @@ def as_flag(message: str) -> str:
 
 
 # --humans-model -> humans.avoidance ("" keeps the preset's: the released waypoint walkers)
-HUMAN_MODELS = {"walkers": "", "social_force": "social_force", "orca": "orca"}
+HUMAN_MODELS = {"walkers": "", "social_force": "social_force", "sfm": "social_force", "orca": "orca"}
 
 
 def build_env(args):
@@ -130,8 +130,8 @@ def add_common(p):
     p.add_argument("--humans-react", action="store_true",
                    help="humans wait while the robot is close ahead (default: they ignore it, as in the paper)")
     p.add_argument("--humans-model", default=None,
-                   help="walkers (the preset's waypoint walkers, default), social_force (Helbing and Molnar's "
-                        "model) or orca (ORCA crowds, RVO2 as iGibson): in both the robot is an agent they see")
+                   help="walkers (the preset's waypoint walkers, default), social_force or sfm (Helbing and "
+                        "Molnar's social force model) or orca (ORCA crowds, RVO2 as iGibson): in both the robot is an agent they see")
     p.add_argument("--observe", default=None,
                    help="what the robot observes of the humans: oracle (all, through walls: the paper; default), "
                         "fov (in view, in range, unoccluded) or noisy (a detector and tracker over fov: noise, "

@@ -294,3 +294,16 @@ def test_min_human_distance_is_summarised_over_episodes_with_humans_only():
     assert summarise_metric("min_human_m", np.full(3, np.inf), np.zeros(3)) == {"mean": None, "episodes": 0}
     # no NaN/Infinity in JSON
     json.dumps(s, allow_nan=False)
+
+
+@pytest.mark.parametrize("model,avoidance", [(None, "repel"), ("walkers", "repel"), ("social_force", "social_force"),
+                                             ("sfm", "social_force"), ("orca", "orca")])
+def test_humans_model_flag_sets_the_environments_human_model(model, avoidance):
+    """`--humans-model` (the issue's `sfm|orca` spellings included) reaches `humans.avoidance`;
+    without it, or with `walkers`, the preset's own walkers stay (the default preset's: repel)."""
+    from experiments.cli import build_parser
+    from experiments.flags import build_env
+
+    argv = ["evaluate", "--methods", "astar", "--out", "/nonexistent"]
+    args = build_parser().parse_args(argv + ([] if model is None else ["--humans-model", model]))
+    assert build_env(args).cfg.humans.avoidance == avoidance

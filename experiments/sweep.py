@@ -140,13 +140,9 @@ def figures(rows, rs, als, best):
     is marked on the heatmap. Grid points without a row are blank."""
     import matplotlib.pyplot as plt
 
-    Z = np.full((len(rs), len(als)), np.nan)
-    for row in rows:
-        Z[rs.index(row["r_human"]), als.index(row["alpha"])] = 100 * row["Final"]
+    Z = _grid(rows, rs, als)
     fig, ax = plt.subplots(figsize=(6, 4.4), dpi=120)
-    im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis",
-                   extent=[als[0] - 0.5 * _step(als), als[-1] + 0.5 * _step(als),
-                           rs[0] - 0.5 * _step(rs), rs[-1] + 0.5 * _step(rs)])
+    im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis", extent=_extent(rs, als))
     ax.plot([best[1]], [best[0]], marker="*", color="red", markersize=14, label=f"best {best}")
     ax.plot([PAPER_POINT[1]], [PAPER_POINT[0]], marker="o", mfc="none", color="white", markersize=10,
             label=f"paper {PAPER_POINT}")
@@ -177,16 +173,11 @@ def compare_heatmaps(grids: dict, rs, als):
     paper's (circle). Grid points without a row are blank. Returns the matplotlib figure."""
     import matplotlib.pyplot as plt
 
-    Zs = {}
-    for name, rows in grids.items():
-        Z = np.full((len(rs), len(als)), np.nan)
-        for row in rows:
-            Z[rs.index(row["r_human"]), als.index(row["alpha"])] = 100 * row["Final"]
-        Zs[name] = Z
+    Zs = {name: _grid(rows, rs, als) for name, rows in grids.items()}
     vmin = min(np.nanmin(Z) for Z in Zs.values())
     vmax = max(np.nanmax(Z) for Z in Zs.values())
     fig, axes = plt.subplots(1, len(Zs), figsize=(5.2 * len(Zs), 4.2), dpi=110, squeeze=False)
-    ext = [als[0] - 0.5 * _step(als), als[-1] + 0.5 * _step(als), rs[0] - 0.5 * _step(rs), rs[-1] + 0.5 * _step(rs)]
+    ext = _extent(rs, als)
     for ax, (name, Z) in zip(axes[0], Zs.items()):
         im = ax.imshow(Z, origin="lower", aspect="auto", cmap="viridis", vmin=vmin, vmax=vmax, extent=ext)
         bi = np.unravel_index(np.nanargmax(Z), Z.shape)  # the first of a tie, in row-major order
@@ -204,6 +195,19 @@ def compare_heatmaps(grids: dict, rs, als):
 
 def _step(v):
     return (v[1] - v[0]) if len(v) > 1 else 0.1
+
+
+def _grid(rows, rs, als):
+    """sweep.csv's rows -> [len(rs), len(als)] Final x100, NaN where a point has no row."""
+    Z = np.full((len(rs), len(als)), np.nan)
+    for row in rows:
+        Z[rs.index(row["r_human"]), als.index(row["alpha"])] = 100 * row["Final"]
+    return Z
+
+
+def _extent(rs, als):
+    """imshow's extent: each grid value at the centre of its cell."""
+    return [als[0] - 0.5 * _step(als), als[-1] + 0.5 * _step(als), rs[0] - 0.5 * _step(rs), rs[-1] + 0.5 * _step(rs)]
 
 
 def _save(fig, path):

@@ -15,13 +15,17 @@ D=$1; F=$2; OUT=$3; shift 3
 MUTMUT=${MUTMUT:-/tmp/mmvenv/bin/mutmut}
 PY=${PY:-$D/.venv/bin/python}
 cd "$D"
+# mutmut rewrites its cache on `apply`, and a run killed with a mutant applied has lost mutants
+# from it: keep the filled cache aside and give every `apply` a fresh copy of it
+[ -f "$D/.mutmut-cache.orig" ] || cp "$D/.mutmut-cache" "$D/.mutmut-cache.orig"
 ids=$(python3 -c "
-import sqlite3; c = sqlite3.connect('file:$D/.mutmut-cache?mode=ro', uri=True)
+import sqlite3; c = sqlite3.connect('file:$D/.mutmut-cache.orig?mode=ro', uri=True)
 print(' '.join(str(r[0]) for r in c.execute('select id from Mutant order by id')))")
 cp "$F" "$OUT.orig"
 for i in $ids; do
   grep -q "^$i	" "$OUT" 2>/dev/null && continue
   cp "$OUT.orig" "$F"
+  cp "$D/.mutmut-cache.orig" "$D/.mutmut-cache"
   "$MUTMUT" apply "$i" > /dev/null 2>&1 || { printf '%s\tnull\n' "$i" >> "$OUT"; continue; }
   # a same-size mutant written within the second of the original would otherwise run its bytecode
   find "$D" -name __pycache__ -not -path "*/.venv/*" -exec rm -rf {} + 2>/dev/null

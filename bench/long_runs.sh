@@ -52,13 +52,13 @@ done
 # episodes and digest, so they are copied in rather than run again)
 mkdir -p $R/ablation_plus/points && cp -n $R/table1_socialnav_map/points/socialnav_map_plus-seed*.npz $R/ablation_plus/points/
 $S ablation --method socialnav_map_plus --episodes 1000 --seeds 3 --out $R/ablation_plus
-# #25 the human models (the walkers' row is table1_socialnav_map; pair across folders with snmap compare)
-for m in social_force orca; do
-  $S evaluate --humans-model $m --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
-    --paired-with socialnav_map --out $R/humans-$m
-done
 # #25 the observation tiers
 for o in fov noisy; do
   $S evaluate --observe $o --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
     --paired-with socialnav_map --out $R/observe-$o
+done
+# #25 the human models (the walkers' row is table1_socialnav_map; pair across folders with snmap compare)
+for m in social_force orca; do
+  $S evaluate --humans-model $m --methods astar,orca,socialnav_map,socialnav_map_plus --episodes 1000 --seeds 3 \
+    --paired-with socialnav_map --out $R/humans-$m
 done

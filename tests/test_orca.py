@@ -276,13 +276,21 @@ def _open_field(goal):
     return np.hypot(r - gr, c - gc).astype(np.float32)
 
 
+def _decoy(hxy, present, valid):
+    """A simulator state whose humans are elsewhere (far off, the masks flipped): a policy must
+    read the humans from the observation (the tier's), and one that read them from here would
+    fail every comparison below."""
+    return NS(humans=NS(xy=hxy[::-1] + 40.0, present=~present), ep=NS(human_valid=~valid))
+
+
 @jax.jit
-def _orca_act(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid):
+def _orca_act(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid, prev_seen):
     pol = orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS)
-    sim = NS(humans=NS(xy=hxy, present=present), ep=NS(human_valid=valid))
-    st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h}
-    st2, a = pol.act(None, st, {"pose": pose, "goal": goal, "blocked": blocked}, sim)
-    return a, st2["prev_pose"], st2["prev_h"]
+    st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h, "prev_seen": prev_seen}
+    obs = {"pose": pose, "goal": goal, "blocked": blocked, "humans_xy": hxy, "humans_valid": present & valid}
+    st2, a = pol.act(None, st, obs, _decoy(hxy, present, valid))
+    assert set(st2) == set(st)
+    return a, st2["prev_pose"], st2["prev_h"], st2["prev_seen"]
 
 
 def np_path_target(field, pos, goal):
@@ -302,12 +310,13 @@ def np_path_target(field, pos, goal):
 TAU, NEIGHBOR_M, MARGIN_M, MIN_SPEED_FRAC = 10.0, 3.0, 0.05, 0.2
 
 
-def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid):
+def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, valid, prev_seen):
     """The baseline's rule in plain NumPy: the robot's and the humans' velocities from the last two
     poses (m per step), a preferred velocity toward the point 4 cells down the field (the goal when
     nearer than 0.8 m) at min(step, distance to goal), RVO2's velocity among the humans within
     neighbor_dist_m, and the action that turns toward that velocity (or toward the path when it is
-    under min_speed_frac of a step). Returns (action, margin, regime): margin is how far the case is
+    under min_speed_frac of a step); a person not observed at the step before (``prev_seen``
+    False) stands. Returns (action, margin, regime): margin is how far the case is
     from a threshold that decides it (heading tolerance, speed floor), to skip float32-vs-float64
     ties; regime (moving, avoiding: ORCA's velocity is not the preferred one), None at a stop."""
     pos = pose[:2]
@@ -317,7 +326,7 @@ def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, 
         return 0, np.inf, None
     to = stg - pos
     pref = to / max(np.linalg.norm(to), 1e-9) * min(FWD, dist)
-    others = [(hxy[i], hxy[i] - prev_h[i]) for i in range(len(hxy))
+    others = [(hxy[i], hxy[i] - prev_h[i] if prev_seen[i] else np.zeros(2)) for i in range(len(hxy))
               if present[i] and valid[i] and np.linalg.norm(hxy[i] - pos) <= NEIGHBOR_M]
     lines = np_lines(pos, pos - prev_pose[:2], others, R_ROBOT + R_HUMAN + MARGIN_M, TAU, 1.0)
     v = np_solve(lines, FWD, pref)
@@ -332,8 +341,9 @@ def np_orca_action(field, pose, prev_pose, goal, blocked, hxy, prev_h, present, 
     return (2 if err > 0 else 3), margin, regime
 
 
-def _one(pose, goal, humans=(), blocked=False, prev_pose=None, cut_off=False):
-    """Run the jitted policy on one hand-made case; humans: (xy, velocity m/step, present, valid)."""
+def _one(pose, goal, humans=(), blocked=False, prev_pose=None, cut_off=False, just_seen=False):
+    """Run the jitted policy on one hand-made case; humans: (xy, velocity m/step, present, valid);
+    ``just_seen``: nobody was observed at the step before."""
     pose = np.asarray(pose, np.float32)
     prev = pose - np.array([FWD * math.cos(pose[2]), FWD * math.sin(pose[2]), 0.0], np.float32) \
         if prev_pose is None else np.asarray(prev_pose, np.float32)
@@ -345,12 +355,14 @@ def _one(pose, goal, humans=(), blocked=False, prev_pose=None, cut_off=False):
     field = _open_field(goal)
     if cut_off:  # the robot's room unreachable from the goal (path_field's value for it)
         field[:, :20] = 1e6
-    a, p2, h2 = _orca_act(field, pose, prev, goal, np.bool_(blocked), hxy, prev_h, present, valid)
+    prev_seen = np.zeros(3, bool) if just_seen else present & valid
+    a, p2, h2, s2 = _orca_act(field, pose, prev, goal, np.bool_(blocked), hxy, prev_h, present, valid, prev_seen)
     ref, _, _ = np_orca_action(field, pose.astype(float), prev.astype(float), goal.astype(float), blocked,
-                            hxy.astype(float), prev_h.astype(float), present, valid)
-    # the state it keeps is this step's pose and positions (the next step's velocities)
+                            hxy.astype(float), prev_h.astype(float), present, valid, prev_seen)
+    # the state it keeps is this step's pose and observation (the next step's velocities)
     np.testing.assert_array_equal(np.asarray(p2), pose)
     np.testing.assert_array_equal(np.asarray(h2), hxy)
+    np.testing.assert_array_equal(np.asarray(s2), present & valid)
     return int(a), ref
 
 
@@ -373,6 +385,10 @@ def test_orca_policy_hand_made_cases():
     # the same person walking away faster than the robot: nothing to avoid (a sign error in the
     # humans' velocity would make this the head-on case)
     assert _one(here, goal, [((2.0, 3.22), (0.3, 0.0), True, True)]) == (F, F)
+    # ... unless it was not observed at the step before (just in view, a new track): one
+    # observation gives no velocity, so it stands 1 m ahead, in the way
+    first = _one(here, goal, [((2.0, 3.22), (0.3, 0.0), True, True)], just_seen=True)
+    assert first[0] in (L, R) and first[0] == first[1]
     # ... and the robot's own velocity: standing still (prev pose = pose), a person 1 m ahead
     # walking away at 0.1 m/step is no threat; seen as backing into it (a sign error) it would be
     assert _one(here, goal, [((2.0, 3.22), (0.1, 0.0), True, True)], prev_pose=here) == (F, F)
@@ -410,18 +426,20 @@ def test_orca_policy_equals_the_numpy_rule_on_random_cases():
     hxy[20:80, 0] = pose[20:80, :2] + rng.uniform(0.5, 0.9, 60)[:, None] * np.column_stack([np.cos(ang), np.sin(ang)])
     hv[20:80, 0] = -(hxy[20:80, 0] - pose[20:80, :2]) * 0.2 + rng.normal(size=(60, 2)) * 0.03
     present, valid = rng.random((n, 3)) < 0.85, rng.random((n, 3)) < 0.9
+    prev_seen = rng.random((n, 3)) < 0.8  # the others just came into view
     blocked = rng.random(n) < 0.1
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     fields = np.stack([_open_field(g) for g in goal.astype(np.float32)])
-    got, _, _ = jax.vmap(_orca_act)(f32(fields), f32(pose), f32(prev), f32(goal), jnp.asarray(blocked),
-                                    f32(hxy), f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid))
+    got, _, _, _ = jax.vmap(_orca_act)(f32(fields), f32(pose), f32(prev), f32(goal), jnp.asarray(blocked),
+                                       f32(hxy), f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid),
+                                       jnp.asarray(prev_seen))
     got = np.asarray(got)
     p32 = lambda x: np.asarray(x, np.float32).astype(float)  # noqa: E731  (the inputs the policy saw)
     seen, regimes = set(), set()
     checked = 0
     for i in range(n):
         ref, margin, regime = np_orca_action(fields[i], p32(pose[i]), p32(prev[i]), p32(goal[i]), blocked[i],
-                                     p32(hxy[i]), p32(hxy[i] - hv[i]), present[i], valid[i])
+                                     p32(hxy[i]), p32(hxy[i] - hv[i]), present[i], valid[i], prev_seen[i])
         if margin < 1e-3:
             continue
         checked += 1
@@ -434,28 +452,34 @@ def test_orca_policy_equals_the_numpy_rule_on_random_cases():
 
 
 @jax.jit
-def _falcon_act(field, pose, last, goal, hxy, prev_h, present, valid):
+def _falcon_act(field, pose, last, goal, hxy, prev_h, present, valid, prev_seen=None):
     from envs.baselines.orca_falcon import orca_falcon
 
     pol = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS)
-    sim = NS(humans=NS(xy=hxy, present=present), ep=NS(human_valid=valid))
-    st2, a = pol.act(None, {"field": field, "prev_h": prev_h, "last": last}, {"pose": pose, "goal": goal}, sim)
-    return a, st2["prev_h"], st2["last"]
+    seen = present & valid
+    st = {"field": field, "prev_h": prev_h, "prev_seen": seen if prev_seen is None else prev_seen, "last": last}
+    obs = {"pose": pose, "goal": goal, "humans_xy": hxy, "humans_valid": seen}
+    st2, a = pol.act(None, st, obs, _decoy(hxy, present, valid))
+    assert set(st2) == set(st)
+    return a, st2["prev_h"], st2["last"], st2["prev_seen"]
 
 
-def _falcon_one(human=None, robot=(1.0, 3.2, 0.0), goal=(5.0, 3.2), field=None):
+def _falcon_one(human=None, robot=(1.0, 3.2, 0.0), goal=(5.0, 3.2), field=None, just_seen=False):
     """The benchmark ORCA's action on one hand-made case: the robot after a forward step, one
-    person (xy, previous xy) or nobody; the empty room's field unless one is given."""
+    person (xy, previous xy) or nobody; the empty room's field unless one is given; ``just_seen``:
+    the person was not observed at the step before."""
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     g = np.float32(goal)
     hxy, prev = (human if human else ((9.0, 9.0), (9.0, 9.0)))
     present = jnp.array([human is not None, False, False])
     return int(_falcon_act(f32(_open_field(g) if field is None else field), f32(robot), jnp.int32(1), f32(g),
-                           f32([hxy] * 3), f32([prev] * 3), present, jnp.ones(3, bool))[0])
+                           f32([hxy] * 3), f32([prev] * 3), present, jnp.ones(3, bool),
+                           jnp.zeros(3, bool) if just_seen else present)[0])
 
 
-def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid):
-    """The benchmark's ORCA step in plain NumPy (the module docstring's rule): (action, margin)."""
+def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid, prev_seen):
+    """The benchmark's ORCA step in plain NumPy (the module docstring's rule): (action, margin); a
+    person not observed at the step before stands."""
     pos = pose[:2]
     stg, cut_off = np_path_target(field, pos, goal)
     dist = np.linalg.norm(goal - pos)
@@ -467,7 +491,7 @@ def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid):
     ds = {i: np.linalg.norm(hxy[i] - pos) for i in near}
     target = path_heading
     if any(d <= 2.0 for d in ds.values()):
-        terms = [(v_robot - (hxy[i] - prev_h[i])) + (hxy[i] - pos) / ds[i] * (0.6 - ds[i]) / 4.0
+        terms = [(v_robot - (hxy[i] - prev_h[i] if prev_seen[i] else 0.0)) + (hxy[i] - pos) / ds[i] * (0.6 - ds[i]) / 4.0
                  for i in near if ds[i] > 0.6]
         v = v_robot + (np.sum(terms, 0) / len(terms) if terms else 0.0)
         if np.linalg.norm(v) > FWD:
@@ -497,18 +521,21 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     hxy = pose[:, None, :2] + rng.uniform(-2.5, 2.5, (n, 3, 2))
     hv = rng.uniform(-0.3, 0.3, (n, 3, 2))
     present, valid = rng.random((n, 3)) < 0.85, rng.random((n, 3)) < 0.9
+    prev_seen = rng.random((n, 3)) < 0.8  # the others just came into view
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     fields = np.stack([_open_field(g) for g in goal.astype(np.float32)])
-    got, h2, last2 = jax.vmap(_falcon_act)(f32(fields), f32(pose), jnp.asarray(last, jnp.int32), f32(goal), f32(hxy),
-                                           f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid))
+    got, h2, last2, seen2 = jax.vmap(_falcon_act)(f32(fields), f32(pose), jnp.asarray(last, jnp.int32), f32(goal), f32(hxy),
+                                           f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid),
+                                           jnp.asarray(prev_seen))
     got = np.asarray(got)
     np.testing.assert_array_equal(np.asarray(last2), got)  # it remembers the action it took
     np.testing.assert_array_equal(np.asarray(h2), np.asarray(f32(hxy)))
+    np.testing.assert_array_equal(np.asarray(seen2), present & valid)  # and whom it observed
     p32 = lambda x: np.asarray(x, np.float32).astype(float)  # noqa: E731
     checked, seen = 0, set()
     for i in range(n):
         ref, margin = np_falcon_action(fields[i], p32(pose[i]), last[i], p32(goal[i]), p32(hxy[i]),
-                                       p32(hxy[i] - hv[i]), present[i], valid[i])
+                                       p32(hxy[i] - hv[i]), present[i], valid[i], prev_seen[i])
         if margin < 1e-3:
             continue
         checked += 1
@@ -520,6 +547,9 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     # error in the humans' velocity swaps the two
     one = lambda vy: _falcon_one(((2.0, 3.5), (2.0, 3.5 - vy)))  # noqa: E731
     assert (one(0.2), one(-0.2)) == (3, 2)  # (RIGHT, LEFT)
+    # ... just seen (no velocity from one observation): standing 1 m ahead and 0.3 m to the left,
+    # they only push the target heading 4.7 degrees right, under a turn step: forward either way
+    assert [_falcon_one(((2.0, 3.5), (2.0, 3.5 - vy)), just_seen=True) for vy in (0.2, -0.2)] == [1, 1]
     # the blend's reach, 2 m, inclusive: a person exactly 2 m ahead crossing at 0.3 m/step turns the
     # robot (right, behind them); 2.1 m ahead, the path alone (forward)
     at = lambda x: _falcon_one(((x, 3.2), (x, 2.9)))  # noqa: E731
@@ -551,20 +581,24 @@ def test_both_orca_policies_start_from_the_first_observation():
     sim = NS(ep=NS(clear_m=jnp.asarray(clear), goal_field=jnp.asarray(_open_field(goal)),
                    human_valid=jnp.ones(3, bool)),
              humans=NS(xy=jnp.asarray([[2.0, 3.0], [3.5, 1.0], [4.0, 5.0]], jnp.float32), present=jnp.ones(3, bool)))
-    obs = {"pose": jnp.asarray([1.0, 3.2, 0.3], jnp.float32), "goal": jnp.asarray(goal), "blocked": jnp.bool_(False)}
+    # the observed humans (a tier's: elsewhere than the simulator holds them, one not observed)
+    obs = {"pose": jnp.asarray([1.0, 3.2, 0.3], jnp.float32), "goal": jnp.asarray(goal), "blocked": jnp.bool_(False),
+           "humans_xy": sim.humans.xy + 0.5, "humans_valid": jnp.array([True, False, True])}
     want_field = np.asarray(path_field(sim, RES, R_ROBOT))
     assert not np.array_equal(want_field, np.asarray(path_field(sim, RES, R_ROBOT + 0.3)))  # the radius matters here
     st = orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS).init(None, obs, sim)
-    assert set(st) == {"field", "prev_pose", "prev_h"}
+    assert set(st) == {"field", "prev_pose", "prev_h", "prev_seen"}
     np.testing.assert_array_equal(np.asarray(st["field"]), want_field)
     np.testing.assert_array_equal(np.asarray(st["prev_pose"]), np.asarray(obs["pose"]))
-    np.testing.assert_array_equal(np.asarray(st["prev_h"]), np.asarray(sim.humans.xy))
+    np.testing.assert_array_equal(np.asarray(st["prev_h"]), np.asarray(obs["humans_xy"]))
+    np.testing.assert_array_equal(np.asarray(st["prev_seen"]), np.asarray(obs["humans_valid"]))
     fpol = orca_falcon(RES, R_ROBOT, FWD, TURN, SUCCESS)
     assert fpol.reads_depth is False  # it runs without the camera
     fst = fpol.init(None, obs, sim)
-    assert set(fst) == {"field", "prev_h", "last"} and int(fst["last"]) == 0  # STOP
+    assert set(fst) == {"field", "prev_h", "prev_seen", "last"} and int(fst["last"]) == 0  # STOP
     np.testing.assert_array_equal(np.asarray(fst["field"]), want_field)
-    np.testing.assert_array_equal(np.asarray(fst["prev_h"]), np.asarray(sim.humans.xy))
+    np.testing.assert_array_equal(np.asarray(fst["prev_h"]), np.asarray(obs["humans_xy"]))
+    np.testing.assert_array_equal(np.asarray(fst["prev_seen"]), np.asarray(obs["humans_valid"]))
     # each step hands the next the state it started from: the same keys, the field unchanged
     for pol, s0 in [(orca.orca(RES, R_ROBOT, R_HUMAN, FWD, TURN, SUCCESS), st), (fpol, fst)]:
         s1, _ = pol.act(None, s0, obs, sim)
@@ -583,9 +617,10 @@ def test_orca_make_reads_the_env_and_shares_avoidance_only_with_reacting_humans(
 
     def runner(pol):
         def one(field, pose, prev_pose, goal, hxy, prev_h):
-            sim = NS(humans=NS(xy=hxy, present=jnp.ones(3, bool)), ep=NS(human_valid=jnp.ones(3, bool)))
-            st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h}
-            return pol.act(None, st, {"pose": pose, "goal": goal, "blocked": jnp.bool_(False)}, sim)[1]
+            every = jnp.ones(3, bool)
+            st = {"field": field, "prev_pose": prev_pose, "prev_h": prev_h, "prev_seen": every}
+            obs = {"pose": pose, "goal": goal, "blocked": jnp.bool_(False), "humans_xy": hxy, "humans_valid": every}
+            return pol.act(None, st, obs, _decoy(hxy, every, every))[1]
         return jax.jit(jax.vmap(one))
 
     rng = np.random.default_rng(5)
@@ -614,8 +649,10 @@ def test_orca_make_reads_the_env_and_shares_avoidance_only_with_reacting_humans(
 
     def frunner(pol):
         def one(field, pose, goal, hxy, prev_h):
-            sim = NS(humans=NS(xy=hxy, present=jnp.ones(3, bool)), ep=NS(human_valid=jnp.ones(3, bool)))
-            return pol.act(None, {"field": field, "prev_h": prev_h, "last": jnp.int32(1)}, {"pose": pose, "goal": goal}, sim)[1]
+            every = jnp.ones(3, bool)
+            st = {"field": field, "prev_h": prev_h, "prev_seen": every, "last": jnp.int32(1)}
+            obs = {"pose": pose, "goal": goal, "humans_xy": hxy, "humans_valid": every}
+            return pol.act(None, st, obs, _decoy(hxy, every, every))[1]
         return jax.jit(jax.vmap(one))
 
     fargs = (args[0], args[1], args[3], args[4], args[5])

@@ -8,7 +8,9 @@ of ``max_humans`` lines with masks, so it jits and vmaps; the loops are ``fori_l
 exits became flags.
 
 Units: metres and simulator steps (velocities in m per step; the time horizon in steps). Humans
-are oracle: positions from the simulator, velocities from their last step. The velocity becomes a
+as the observation tier gives them (``obs["humans_xy"]``, ``obs["humans_valid"]``; the default
+``oracle`` tier: the simulator's positions), each one's velocity from its last two observations
+(a person not observed at the step before is taken as standing). The velocity becomes a
 discrete action: turn toward it, forward when aligned, turn in place (the only way to wait
 without ending the episode) when it is near zero.
 """
@@ -192,14 +194,16 @@ def orca(res: float, robot_radius: float, human_radius: float, max_speed: float,
 
     def init(params, obs, sim):
         return {"field": path_field(sim, res, robot_radius), "prev_pose": obs["pose"],
-                "prev_h": sim.humans.xy}
+                "prev_h": obs["humans_xy"], "prev_seen": obs["humans_valid"]}
 
     def act(params, st, obs, sim):
         pose, goal = obs["pose"], obs["goal"]
-        hxy = sim.humans.xy
-        valid = sim.ep.human_valid & sim.humans.present & (jnp.linalg.norm(hxy - pose[None, :2], axis=-1) <= cfg.neighbor_dist_m)
+        hxy, seen = obs["humans_xy"], obs["humans_valid"]  # what the tier observes, not the simulator's
+        valid = seen & (jnp.linalg.norm(hxy - pose[None, :2], axis=-1) <= cfg.neighbor_dist_m)
         vel = pose[:2] - st["prev_pose"][:2]
-        hvel = hxy - st["prev_h"]
+        # a velocity needs two observations in a row (the fov tier's xy of an unseen person is not
+        # the robot's to read): a person just seen is taken as standing
+        hvel = jnp.where((seen & st["prev_seen"])[:, None], hxy - st["prev_h"], 0.0)
         stg, no_path = path_target(st["field"], pose, goal, res)
         to = stg - pose[:2]
         dist_goal = jnp.linalg.norm(goal - pose[:2])
@@ -215,7 +219,7 @@ def orca(res: float, robot_radius: float, human_radius: float, max_speed: float,
         turn = jnp.where(err > 0, LEFT, RIGHT)
         a = jnp.where(moving & (jnp.abs(err) < tol) & ~obs["blocked"], FORWARD, turn)
         a = jnp.where((dist_goal <= success_m * 0.9) | no_path, STOP, a)
-        return {"field": st["field"], "prev_pose": pose, "prev_h": hxy}, a.astype(jnp.int32)
+        return {"field": st["field"], "prev_pose": pose, "prev_h": hxy, "prev_seen": seen}, a.astype(jnp.int32)
 
     return Policy(init, act, reads_depth=False)
 

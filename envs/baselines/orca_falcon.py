@@ -9,6 +9,8 @@ was forward, else zero), the sum clipped to one step; the target heading is
 quirk kept so the row compares like for like). A "stop" for a slow velocity is overwritten by the
 heading logic in the released code, so this never stops away from the goal.
 
+The humans are those the observation tier gives (``obs["humans_xy"]``, ``obs["humans_valid"]``;
+the default ``oracle`` tier: the simulator's positions), velocities from two observations in a row.
 Where the note is silent, RVO2's conventions: relative position = human - robot, relative velocity =
 robot - human; velocities in m per simulator step; the released 0.25 m speed is the robot's step.
 """
@@ -50,20 +52,22 @@ def orca_falcon(res: float, robot_radius: float, step_m: float, turn_deg: float,
     tol = math.radians(turn_deg)
 
     def init(params, obs, sim):
-        return {"field": path_field(sim, res, robot_radius), "prev_h": sim.humans.xy, "last": jnp.int32(STOP)}
+        return {"field": path_field(sim, res, robot_radius), "prev_h": obs["humans_xy"],
+                "prev_seen": obs["humans_valid"], "last": jnp.int32(STOP)}
 
     def act(params, st, obs, sim):
         pose, goal = obs["pose"], obs["goal"]
-        hxy = sim.humans.xy
+        hxy, seen = obs["humans_xy"], obs["humans_valid"]  # what the tier observes, not the simulator's
+        # a velocity from two observations in a row; a person just seen is taken as standing
+        hvel = jnp.where((seen & st["prev_seen"])[:, None], hxy - st["prev_h"], 0.0)
         stg, no_path = path_target(st["field"], pose, goal, res)
         path_heading = jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0])
-        target, _ = blend_heading(pose, st["last"] == FORWARD, hxy, hxy - st["prev_h"], sim.ep.human_valid & sim.humans.present,
-                                  path_heading, step_m)
+        target, _ = blend_heading(pose, st["last"] == FORWARD, hxy, hvel, seen, path_heading, step_m)
         err = wrap_angle(target - pose[2])
         a = jnp.where(jnp.abs(err) < tol, FORWARD, jnp.where(err > 0, LEFT, RIGHT))
         dist = jnp.linalg.norm(goal - pose[:2])
         a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a).astype(jnp.int32)
-        return {"field": st["field"], "prev_h": hxy, "last": a}, a
+        return {"field": st["field"], "prev_h": hxy, "prev_seen": seen, "last": a}, a
 
     return Policy(init, act, reads_depth=False)
 

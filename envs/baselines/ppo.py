@@ -102,9 +102,11 @@ class PPOConfig:
         return cls(**d)
 
 
-def features(pcfg: PPOConfig, env: SocialNavEnv, sim, humans_valid):
+def features(pcfg: PPOConfig, env: SocialNavEnv, sim, humans_valid, humans_xy=None):
     """float32[pcfg.obs_size]: the PPO observation of one simulator state (see the module doc).
-    ``humans_valid``: bool[N], the humans the robot observes (the simulator's obs mask)."""
+    ``humans_valid``: bool[N], the humans the robot observes (the simulator's obs mask);
+    ``humans_xy``: float32[N, 2] (m), where it observes them (the observation tier's; None: the
+    simulator's own positions, the oracle tier's)."""
     cfg = env.cfg
     cam = pcfg.camera(cfg.camera)
     ep, hs = sim.ep, sim.humans
@@ -117,7 +119,7 @@ def features(pcfg: PPOConfig, env: SocialNavEnv, sim, humans_valid):
     parts = [d, jnp.array([dist / 10.0, jnp.cos(bearing), jnp.sin(bearing), sim.blocked.astype(jnp.float32)])]
     if pcfg.proximity:
         c, s = jnp.cos(sim.pose[2]), jnp.sin(sim.pose[2])
-        r = hs.xy - sim.pose[None, :2]
+        r = (hs.xy if humans_xy is None else humans_xy) - sim.pose[None, :2]
         local = jnp.stack([c * r[:, 0] + s * r[:, 1], -s * r[:, 0] + c * r[:, 1]], -1)  # forward, left
         dh = jnp.where(humans_valid, jnp.linalg.norm(r, axis=-1), jnp.inf)
         k = min(pcfg.n_near, dh.shape[0])
@@ -257,7 +259,7 @@ def ppo_policy(env: SocialNavEnv, path: str, proximity: bool | None = None) -> P
         return jnp.int32(0)
 
     def act(params, pstate, obs, sim):
-        x = features(pcfg, env, sim, obs["humans_valid"])
+        x = features(pcfg, env, sim, obs["humans_valid"], obs["humans_xy"])
         out, _ = make_policy(params, deterministic=True)(x, jax.random.PRNGKey(0))
         return pstate, jnp.argmax(out[:4]).astype(jnp.int32)
 

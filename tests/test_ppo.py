@@ -88,6 +88,11 @@ def test_features_nearest_humans(room_env, room_state):
     np.testing.assert_allclose(near[1], [*(local[1] / 5.0), 1.0], atol=1e-5)
     np.testing.assert_allclose(near[2], [0.0, 0.0, 0.0])
     assert x.shape == (pc.obs_size,)
+    # an observation tier's positions (a noisy or held track), not the simulator's: the same
+    # humans observed at xy while the simulator holds them elsewhere give the same features
+    elsewhere = sim.replace(humans=sim.humans.replace(xy=jnp.asarray(xy[::-1] + 2.0)))
+    x_obs = np.asarray(ppo.features(pc, room_env, elsewhere, valid, jnp.asarray(xy)))
+    np.testing.assert_array_equal(x_obs[-9:], x[-9:])
 
 
 def test_reward_terms(room_env, room_state):

@@ -491,8 +491,8 @@ def np_falcon_action(field, pose, last, goal, hxy, prev_h, present, valid, prev_
     ds = {i: np.linalg.norm(hxy[i] - pos) for i in near}
     target = path_heading
     if any(d <= 2.0 for d in ds.values()):
-        terms = [(v_robot - (hxy[i] - prev_h[i] if prev_seen[i] else 0.0)) + (hxy[i] - pos) / ds[i] * (0.6 - ds[i]) / 4.0
-                 for i in near if ds[i] > 0.6]
+        hvel = {i: hxy[i] - prev_h[i] if prev_seen[i] else np.zeros(2) for i in near}
+        terms = [(v_robot - hvel[i]) + (hxy[i] - pos) / ds[i] * (0.6 - ds[i]) / 4.0 for i in near if ds[i] > 0.6]
         v = v_robot + (np.sum(terms, 0) / len(terms) if terms else 0.0)
         if np.linalg.norm(v) > FWD:
             v = v / np.linalg.norm(v) * FWD
@@ -524,9 +524,9 @@ def test_orca_falcon_policy_equals_the_numpy_rule_on_random_cases():
     prev_seen = rng.random((n, 3)) < 0.8  # the others just came into view
     f32 = lambda x: jnp.asarray(x, jnp.float32)  # noqa: E731
     fields = np.stack([_open_field(g) for g in goal.astype(np.float32)])
-    got, h2, last2, seen2 = jax.vmap(_falcon_act)(f32(fields), f32(pose), jnp.asarray(last, jnp.int32), f32(goal), f32(hxy),
-                                           f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid),
-                                           jnp.asarray(prev_seen))
+    got, h2, last2, seen2 = jax.vmap(_falcon_act)(f32(fields), f32(pose), jnp.asarray(last, jnp.int32), f32(goal),
+                                                  f32(hxy), f32(hxy - hv), jnp.asarray(present), jnp.asarray(valid),
+                                                  jnp.asarray(prev_seen))
     got = np.asarray(got)
     np.testing.assert_array_equal(np.asarray(last2), got)  # it remembers the action it took
     np.testing.assert_array_equal(np.asarray(h2), np.asarray(f32(hxy)))

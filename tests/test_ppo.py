@@ -167,7 +167,7 @@ def test_policy_matches_numpy_forward(room_env, room_state, random_params):
     """The loaded policy's action = argmax of the NumPy forward pass on the same features."""
     path, pc = random_params
     pol = ppo.make(room_env, path)
-    act = jax.jit(lambda p, s: pol.act(p, pol.init(p, None, s), {"humans_valid": s.ep.human_valid}, s)[1])
+    act = jax.jit(lambda p, s: pol.act(p, pol.init(p, None, s), {"humans_valid": s.ep.human_valid, "humans_xy": s.humans.xy}, s)[1])
     feat = jax.jit(lambda s: ppo.features(pc, room_env, s, s.ep.human_valid))
     seen = set()
     rng = np.random.default_rng(1)

@@ -14,7 +14,7 @@ from envs.geometry import cell_of, wrap_angle
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 from sncore.eikonal import distance_field
 
-__all__ = ["astar", "make", "path_field", "path_target"]
+__all__ = ["astar", "make", "observed_humans", "path_field", "path_target"]
 
 
 def _lookahead(field, r, c, n: int):
@@ -47,6 +47,15 @@ def path_target(field, pose, goal, res: float, lookahead_m: float = 0.4):
     stg = jnp.array([sc, sr], jnp.float32) * res
     dist = jnp.linalg.norm(goal - pose[:2])
     return jnp.where(dist < 2 * lookahead_m, goal, stg), field[r, c] > 5e5
+
+
+def observed_humans(obs, prev_xy, prev_seen):
+    """The humans as the observation tier gives them (not the simulator's state) and their
+    velocities (m per step): ``obs["humans_xy"]`` float32[N, 2] (m), ``obs["humans_valid"]`` bool[N].
+    A velocity needs two observations in a row (the fov tier's xy of an unseen person is not the
+    robot's to read): a person just seen is taken as standing. Returns (xy, seen, vel)."""
+    hxy, seen = obs["humans_xy"], obs["humans_valid"]
+    return hxy, seen, jnp.where((seen & prev_seen)[:, None], hxy - prev_xy, 0.0)
 
 
 def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_deg: float = 15.0,

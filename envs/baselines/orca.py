@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 
 from envs.policy import Policy
-from envs.baselines.astar import path_field, path_target
+from envs.baselines.astar import observed_humans, path_field, path_target
 from envs.geometry import wrap_angle
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 
@@ -198,12 +198,9 @@ def orca(res: float, robot_radius: float, human_radius: float, max_speed: float,
 
     def act(params, st, obs, sim):
         pose, goal = obs["pose"], obs["goal"]
-        hxy, seen = obs["humans_xy"], obs["humans_valid"]  # what the tier observes, not the simulator's
+        hxy, seen, hvel = observed_humans(obs, st["prev_h"], st["prev_seen"])
         valid = seen & (jnp.linalg.norm(hxy - pose[None, :2], axis=-1) <= cfg.neighbor_dist_m)
         vel = pose[:2] - st["prev_pose"][:2]
-        # a velocity needs two observations in a row (the fov tier's xy of an unseen person is not
-        # the robot's to read): a person just seen is taken as standing
-        hvel = jnp.where((seen & st["prev_seen"])[:, None], hxy - st["prev_h"], 0.0)
         stg, no_path = path_target(st["field"], pose, goal, res)
         to = stg - pose[:2]
         dist_goal = jnp.linalg.norm(goal - pose[:2])

@@ -22,7 +22,7 @@ import math
 import jax.numpy as jnp
 
 from envs.policy import Policy
-from envs.baselines.astar import path_field, path_target
+from envs.baselines.astar import observed_humans, path_field, path_target
 from envs.geometry import wrap_angle
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 
@@ -57,9 +57,7 @@ def orca_falcon(res: float, robot_radius: float, step_m: float, turn_deg: float,
 
     def act(params, st, obs, sim):
         pose, goal = obs["pose"], obs["goal"]
-        hxy, seen = obs["humans_xy"], obs["humans_valid"]  # what the tier observes, not the simulator's
-        # a velocity from two observations in a row; a person just seen is taken as standing
-        hvel = jnp.where((seen & st["prev_seen"])[:, None], hxy - st["prev_h"], 0.0)
+        hxy, seen, hvel = observed_humans(obs, st["prev_h"], st["prev_seen"])
         stg, no_path = path_target(st["field"], pose, goal, res)
         path_heading = jnp.arctan2(stg[1] - pose[1], stg[0] - pose[0])
         target, _ = blend_heading(pose, st["last"] == FORWARD, hxy, hvel, seen, path_heading, step_m)

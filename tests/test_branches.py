@@ -17,6 +17,7 @@ from envs.raycast import render_depth
 from sncore import coords, planner, projection
 from sncore import policy as snm
 from sncore.config import PolicyConfig
+from tests.programs import jitted
 
 CAM = CameraConfig(width=24, height=18)
 PCFG = PolicyConfig.for_camera(CAM, map_cells=256, window_cells=64, max_humans=3)
@@ -193,7 +194,7 @@ def wall_env():
 @functools.lru_cache(maxsize=None)
 def _jitted(env):
     """(reset, observe, step) of ``env``, compiled once for all the tests that use it."""
-    return jax.jit(env.reset), jax.jit(env.observe), jax.jit(env.step)
+    return jitted(env, "reset"), jitted(env, "observe"), jitted(env, "step")
 
 
 def _at(env, pose):

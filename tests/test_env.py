@@ -12,6 +12,7 @@ from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
 from envs.env import FORWARD, STOP, SocialNavEnv
 from envs.floorplan import load_map_file
 from envs.rollout import rollout_batch
+from tests.programs import jitted, stacked, stepped
 
 SMALL = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=4),
                   camera=CameraConfig(width=16, height=12),
@@ -24,32 +25,31 @@ def env():
     return SocialNavEnv(SMALL)
 
 
+# The random actions of the rollouts: mostly forward, never stop (numpy draws; the episodes are
+# the keys' as ever).
+RANDOM_P = [0.0, 0.7, 0.15, 0.15]
+
+
 @pytest.fixture(scope="module")
 def random_rollouts(env):
-    """8 episodes x 120 steps of mostly-forward random actions: poses, humans, episodes."""
-
-    def one(key):
-        k0, k1 = jax.random.split(key)
-        st = env.reset(k0)
-
-        def body(st, k):
-            a = jax.random.choice(k, 4, p=jnp.array([0.0, 0.7, 0.15, 0.15]))
-            st = env.step(st, a)
-            s = st.pipeline_state
-            return st, (s.pose, s.humans.xy, s.done)
-
-        st, tr = jax.lax.scan(body, st, jax.random.split(k1, env.cfg.max_steps))
-        return st.pipeline_state.ep, tr
-
-    eps, (poses, hxy, done) = jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(0), 8))
-    return jax.tree_util.tree_map(np.asarray, eps), np.asarray(poses), np.asarray(hxy), np.asarray(done)
+    """8 episodes x 120 steps of mostly-forward random actions: poses, humans, episodes (stepped
+    by the module's one jitted reset and step: tests/programs.py)."""
+    rng = np.random.default_rng(0)
+    eps, traces = [], []
+    for key in jax.random.split(jax.random.PRNGKey(0), 8):
+        first, tr = stepped(env, key, rng.choice(4, env.cfg.max_steps, p=RANDOM_P),
+                            lambda prev, s: (s.pose, s.humans.xy, s.done))
+        eps.append(first.pipeline_state.ep)
+        traces.append(tr)
+    poses, hxy, done = stacked(traces)
+    return stacked(eps), poses, hxy, done
 
 
 @pytest.fixture(scope="module")
 def drawn(env):
     """64 episodes as reset draws them (no steps): the samplers' outputs."""
-    st = jax.jit(jax.vmap(env.reset))(jax.random.split(jax.random.PRNGKey(1), 64))
-    return jax.tree_util.tree_map(np.asarray, st.pipeline_state.ep)
+    reset = jitted(env, "reset")
+    return stacked([reset(k).pipeline_state.ep for k in jax.random.split(jax.random.PRNGKey(1), 64)])
 
 
 def test_sampled_speeds_and_headings_cover_their_ranges(drawn, env):
@@ -112,7 +112,7 @@ def test_clearance_is_the_capped_distance_to_the_nearest_occupied_cell_centre():
 
 
 def test_same_key_same_episode_and_different_key_different_layout(env):
-    r = jax.jit(env.reset)
+    r = jitted(env, "reset")
     a, b = r(jax.random.PRNGKey(3)), r(jax.random.PRNGKey(3))
     for x, y in zip(jax.tree_util.tree_leaves(a), jax.tree_util.tree_leaves(b)):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
@@ -194,7 +194,7 @@ def test_step_compiles_once(env):
         return env.step(s, a)
 
     step = jax.jit(step)
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    s = jitted(env, "reset")(jax.random.PRNGKey(0))
     for a in [1, 2, 3, 1, 0]:
         s = step(s, jnp.int32(a))
     assert len(traces) == 1
@@ -203,25 +203,25 @@ def test_step_compiles_once(env):
 
 
 def test_collision_ends_episode(env):
-    s = jax.jit(env.reset)(jax.random.PRNGKey(1))
+    s = jitted(env, "reset")(jax.random.PRNGKey(1))
     sim = s.pipeline_state
     hs = sim.humans.replace(xy=sim.humans.xy.at[0].set(sim.pose[:2] + jnp.array([0.3, 0.0])),
                             stand=jnp.full_like(sim.humans.stand, 50))
     s = s.replace(pipeline_state=sim.replace(humans=hs))
-    s2 = jax.jit(env.step)(s, jnp.int32(2))
+    s2 = jitted(env, "step")(s, jnp.int32(2))
     assert bool(s2.pipeline_state.collided) and bool(s2.pipeline_state.done)
     assert not bool(env.success(s2.pipeline_state))
     # once done, nothing moves
-    s3 = jax.jit(env.step)(s2, jnp.int32(FORWARD))
+    s3 = jitted(env, "step")(s2, jnp.int32(FORWARD))
     np.testing.assert_array_equal(np.asarray(s3.pipeline_state.pose), np.asarray(s2.pipeline_state.pose))
 
 
 def test_stop_at_goal_is_success(env):
-    s = jax.jit(env.reset)(jax.random.PRNGKey(2))
+    s = jitted(env, "reset")(jax.random.PRNGKey(2))
     sim = s.pipeline_state
     far = sim.humans.replace(stand=jnp.full_like(sim.humans.stand, 50))
     sim = sim.replace(pose=sim.pose.at[:2].set(sim.ep.goal + jnp.array([0.1, 0.0])), humans=far)
-    s2 = jax.jit(env.step)(s.replace(pipeline_state=sim), jnp.int32(STOP))
+    s2 = jitted(env, "step")(s.replace(pipeline_state=sim), jnp.int32(STOP))
     ok = np.linalg.norm(np.asarray(s2.pipeline_state.humans.xy - s2.pipeline_state.pose[:2]), axis=-1).min() > 0.55
     assert bool(s2.pipeline_state.done)
     assert bool(env.success(s2.pipeline_state)) == ok
@@ -274,7 +274,7 @@ def test_episode_fields_are_the_geodesic_fields_of_the_goal_and_of_the_used_huma
 
     cfg, res = env.cfg, env.res
     f = coarse_factor(cfg)
-    eps = jax.jit(jax.vmap(lambda k: env.reset(k).pipeline_state.ep))(jax.random.split(jax.random.PRNGKey(9), 6))
+    eps = stacked([jitted(env, "reset")(k).pipeline_state.ep for k in jax.random.split(jax.random.PRNGKey(9), 6)])
     solve = jax.jit(distance_field)
     n_used = 0
     for i in range(6):
@@ -303,7 +303,11 @@ def test_brax_wrappers_keep_the_dynamics_and_count_the_episode(env):
     w = EvalWrapper(VmapWrapper(EpisodeWrapper(env, episode_length=L, action_repeat=1)))
     keys = jax.random.split(jax.random.PRNGKey(0), 2)
     reset_w, step_w = jax.jit(w.reset), jax.jit(w.step)
-    reset_e, step_e = jax.jit(jax.vmap(env.reset)), jax.jit(jax.vmap(env.step))
+    # the bare environment: the module's jitted reset and step, one episode at a time (so the
+    # wrappers' vmapped batch must also give each episode's own bits)
+    reset_e = lambda ks: stacked([jitted(env, "reset")(k) for k in ks])  # noqa: E731
+    step_e = lambda ss, acts: stacked([jitted(env, "step")(jax.tree_util.tree_map(lambda x: x[i], ss), a)  # noqa: E731
+                                       for i, a in enumerate(acts)])
     sw, se = reset_w(keys), reset_e(keys)
     np.testing.assert_array_equal(np.asarray(sw.obs["depth"]), np.asarray(se.obs["depth"]))
     acts = jnp.array([FORWARD, 2], jnp.int32)  # forward, turn left
@@ -366,7 +370,7 @@ def test_config_errors_name_the_field():
 
 
 def test_visibility_respects_fov_range_and_walls(env):
-    s = jax.jit(env.reset)(jax.random.PRNGKey(5))
+    s = jitted(env, "reset")(jax.random.PRNGKey(5))
     sim = s.pipeline_state
     hm = jnp.zeros_like(sim.ep.heights).at[:, 70:72].set(2.5)  # a wall at x = 3.5 m
     pose = jnp.array([2.0, 3.0, 0.0])
@@ -385,21 +389,17 @@ def test_visibility_respects_fov_range_and_walls(env):
 def test_path_psc_bumps_and_step_limit_against_a_trace(env):
     """Random actions; every counter of the simulator recomputed from the recorded trace."""
 
-    def one(key):
-        k0, k1 = jax.random.split(key)
-        st = env.reset(k0)
-
-        def body(st, k):
-            a = jax.random.choice(k, 4, p=jnp.array([0.0, 0.7, 0.15, 0.15]))
-            prev = st.pipeline_state
-            st = env.step(st, a)
-            s = st.pipeline_state
-            return st, (a, prev.done, prev.pose, s.pose, s.humans.xy, s.path_m, s.psc_steps, s.bumps, s.blocked, s.t)
-
-        _, tr = jax.lax.scan(body, st, jax.random.split(k1, env.cfg.max_steps + 5))
-        return st.pipeline_state.ep, tr
-
-    eps, tr = jax.jit(jax.vmap(one))(jax.random.split(jax.random.PRNGKey(3), 6))
+    rng = np.random.default_rng(3)
+    eps, acts, traces = [], [], []
+    for key in jax.random.split(jax.random.PRNGKey(3), 6):
+        a = rng.choice(4, env.cfg.max_steps + 5, p=RANDOM_P)
+        first, tr = stepped(env, key, a, lambda prev, s: (prev.done, prev.pose, s.pose, s.humans.xy, s.path_m,
+                                                           s.psc_steps, s.bumps, s.blocked, s.t))
+        eps.append(first.pipeline_state.ep)
+        acts.append(a)
+        traces.append(tr)
+    eps = stacked(eps)
+    tr = (np.stack(acts),) + tuple(stacked(traces))
     a, was_done, p0, p1, hxy, path, psc, bumps, blocked, t = (np.asarray(x) for x in tr)
     valid = np.asarray(eps.human_valid)
     live = ~was_done  # steps taken before the episode ended

@@ -8,6 +8,7 @@ from envs.env import SocialNavEnv
 from envs.policy import DRAWABLES
 from experiments.methods import BASELINES, METHODS, method_registry
 from sncore.policy import VARIANTS
+from tests.programs import jitted
 
 SMALL = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=2),
                   camera=CameraConfig(width=16, height=12),
@@ -27,11 +28,11 @@ def test_explain_acts_as_act_and_places_its_map_in_the_world():
     env = SocialNavEnv(SMALL)
     pol = method_registry()["socialnav_map"](env)
     res = pol.params.shapes.resolution_m
-    st = jax.jit(env.reset)(jax.random.PRNGKey(3))
+    st = jitted(env, "reset")(jax.random.PRNGKey(3))
     init = jax.jit(lambda s: pol.init(pol.params, s.obs, s.pipeline_state))
     act = jax.jit(lambda p, s: pol.act(pol.params, p, s.obs, s.pipeline_state))
     explain = jax.jit(lambda p, s: pol.explain(pol.params, p, s.obs, s.pipeline_state))
-    step = jax.jit(env.step)
+    step = jitted(env, "step")
     ps = init(st)
     for _ in range(4):
         ps1, a1 = act(ps, st)

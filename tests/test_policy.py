@@ -14,6 +14,7 @@ from experiments.reference import ReferencePolicy
 from sncore import coords, dynamic, prediction, projection
 from sncore import policy as snm
 from sncore.config import Hyper, PolicyConfig, parse_set
+from tests.programs import jitted
 from tests.test_raycast import _render_depth
 
 CAM = CameraConfig(width=24, height=18)
@@ -301,14 +302,14 @@ def test_goes_round_a_wall_through_its_door(door_env):
     env = door_env
     # a window that holds the detour (the local minimum of a smaller one is a known limit)
     cfg = snm.make_config(PolicyConfig.for_camera(CAM, map_cells=256, window_cells=128, max_humans=3))
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
+    s = jitted(env, "reset")(jax.random.PRNGKey(0))
     sim = s.pipeline_state
     start = jnp.array([1.5, 1.5, 0.0])
     goal = jnp.array([5.0, 1.5])
     sim = sim.replace(pose=start, ep=sim.ep.replace(start=start, goal=goal))
     s = s.replace(pipeline_state=sim, obs=env.observe(sim))
     st = snm.init(cfg, s.obs)
-    act, step = jax.jit(snm.act), jax.jit(env.step)
+    act, step = jax.jit(snm.act), jitted(env, "step")
     poses = []
     for _ in range(150):
         st, a, _ = act(cfg, st, s.obs)
@@ -328,7 +329,7 @@ def test_actions_match_reference(door_env):
                                  camera=CAM, humans=HumanConfig(max_humans=3, min_humans=2, area_per_human_m2=10.0),
                                  max_steps=60))
     cfg = snm.make_config(PCFG)
-    act, step, reset = jax.jit(snm.act), jax.jit(env.step), jax.jit(env.reset)
+    act, step, reset = jax.jit(snm.act), jitted(env, "step"), jitted(env, "reset")
     agree = total = 0
     for e in range(4):
         s = reset(jax.random.PRNGKey(100 + e))

@@ -9,6 +9,7 @@ import pytest
 
 from envs.env import SocialNavEnv
 from envs.rollout import default_pool, run_episodes
+from tests.programs import jitted
 from tests.test_presets import small
 
 DISCRETE = ("success", "collided", "steps", "psc_steps", "has_humans", "bumps", "ok", "redraws", "actions",
@@ -78,7 +79,7 @@ def test_lockstep_pool_with_the_natively_batched_solver_equals_serial_for_social
     for k in serial:
         np.testing.assert_array_equal(lock[k], serial[k], err_msg=k)
     # the policy step traced in that layout holds no grid-by-grid loop (solver, stamping)
-    st = jax.jit(env.reset)(_keys(1)[0])
+    st = jitted(env, "reset")(_keys(1)[0])
     ps = pol.init(pol.params, st.obs, st.pipeline_state)
     two = jax.tree_util.tree_map(lambda x: jax.numpy.stack([x, x]), (ps, st.obs, st.pipeline_state))
     with parallel_vmap():

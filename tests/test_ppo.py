@@ -14,6 +14,7 @@ from experiments.train_ppo import save_params
 from envs.config import EnvConfig, HumanConfig, SceneConfig
 from envs.env import FORWARD, LEFT, STOP, SocialNavEnv
 from envs.raycast import camera_rays
+from tests.programs import jitted
 
 ROOM = 128  # cells: a 6.4 m empty room with boundary walls
 
@@ -33,7 +34,7 @@ def room_env():
 
 @pytest.fixture(scope="module")
 def room_state(room_env):
-    st = jax.jit(room_env.reset)(jax.random.PRNGKey(3))
+    st = jitted(room_env, "reset")(jax.random.PRNGKey(3))
     assert bool(st.pipeline_state.ep.ok)
     return st.pipeline_state
 
@@ -100,7 +101,7 @@ def test_reward_terms(room_env, room_state):
     penalty on a stop elsewhere, the collision penalty on contact, the step cost always."""
     pc = ppo.PPOConfig()
     penv = ppo.PPOEnv(room_env, pc)
-    step = jax.jit(penv.step)
+    step = jitted(penv, "step")
     sim = _far_humans(room_state)
     goal = np.asarray(sim.ep.goal)
     # 1.5 m from the goal, facing it, in the open: a forward step gains its own length

@@ -17,6 +17,7 @@ from envs.rollout import run_episodes
 from sncore.config import PolicyConfig
 from sncore.coords import world_to_map
 from sncore.eikonal import distance_field
+from tests.programs import jitted
 
 SOURCES = {  # (robot forward m, robot turn deg, human base step m) from the published configs
     "socialnav_map": (0.208, 14.3, 0.0833),
@@ -81,9 +82,10 @@ def test_robot_step_and_turn_match_the_source(name):
     cfg = small(name, fixed_count=0, min_humans=0, max_humans=1)
     assert math.isclose(cfg.humans.step_m, hstep)
     env = SocialNavEnv(cfg, heights=np.zeros((128, 128), np.float32))
-    sim = jax.jit(env.reset)(jax.random.PRNGKey(0)).pipeline_state
+    # the preset's step on a state of the shared empty floor (same shapes; no humans, the pose set)
+    sim = _empty_floor_state(1, fixed_count=0, min_humans=0)
     sim = sim.replace(pose=jnp.array([3.2, 3.2, 0.3], jnp.float32))
-    step = jax.jit(env.sim_step)
+    step = jitted(env, "sim_step")
     moved = step(sim, jnp.int32(FORWARD))
     np.testing.assert_allclose(np.asarray(moved.pose[:2]) - [3.2, 3.2], fwd * np.array([math.cos(0.3), math.sin(0.3)]),
                                atol=1e-5)
@@ -97,9 +99,22 @@ def test_robot_step_and_turn_match_the_source(name):
     assert PolicyConfig.for_env(cfg).give_up_steps == math.ceil(360 / turn)
 
 
+def _empty_floor_state(max_humans: int, **humans):
+    """A reset state of the small scene on an empty 128 x 128 floor (socialnav_map's preset with
+    ``max_humans``): one compiled reset shared by the tests that replace what they test (the
+    pose, the humans), since every preset's state has the same shapes and, on this floor, the same
+    walls (none) and clearance."""
+    env = SocialNavEnv(small("socialnav_map", max_humans=max_humans, **humans), heights=np.zeros((128, 128), np.float32))
+    return jitted(env, "reset")(jax.random.PRNGKey(1)).pipeline_state
+
+
 def _walkers(env, routes, heading, speed=0.09):
-    """An episode whose humans i walk routes[i] = (start, goal) (m), the others off."""
-    ep = jax.jit(env.reset)(jax.random.PRNGKey(1)).pipeline_state.ep
+    """An episode whose humans i walk routes[i] = (start, goal) (m), the others off, for ``env`` on
+    the empty 128 x 128 floor of the small scene (the humans' step reads the episode's clearance and
+    its humans only: the rest of the episode is the shared empty floor's)."""
+    assert env.replay is None and env.cfg.scene == SMALL_SCENE
+    assert env.fixed_heights is not None and env.fixed_heights.shape == (128, 128) and not np.any(env.fixed_heights)
+    ep = _empty_floor_state(env.cfg.humans.max_humans).ep
     cell = env.route_factor * env.res
     h, w = ep.human_fields.shape[-2:]
     free = np.ones((h, w), bool)
@@ -276,8 +291,8 @@ def test_pool_results_do_not_depend_on_slots_or_devices(pool_env, pool_astar):
         for k in ("steps", "path_m", "success", "collided", "min_human_m", "robot", "humans", "actions"):
             np.testing.assert_array_equal(r[k], ref[k], err_msg=k)
     # and each equals a plain stepping of that episode alone
-    st = jax.jit(env.reset)(keys[4])
-    step = jax.jit(env.step)
+    st = jitted(env, "reset")(keys[4])
+    step = jitted(env, "step")
     init = jax.jit(lambda s: pol.init(None, s.obs, s.pipeline_state))
     act = jax.jit(lambda f, s: pol.act(None, f, s.obs, s.pipeline_state))
     f = init(st)

@@ -24,6 +24,7 @@ from envs.env import SocialNavEnv
 from experiments.reference import UNREACHABLE, ReferencePolicy
 from sncore import policy as snm
 from sncore.config import PolicyConfig
+from tests.programs import jitted
 
 CAM = CameraConfig(width=24, height=18)
 PCFG = PolicyConfig.for_camera(CAM, map_cells=256, window_cells=64, max_humans=3)
@@ -52,7 +53,7 @@ def _sync(ref, st):
 def run_compare(env, cfg, act, keys, sync=True):
     """Per-step records of both policies on the episodes of ``keys``; without ``sync`` each keeps
     its own state for the whole episode (differences may then accumulate)."""
-    step, reset = jax.jit(env.step), jax.jit(env.reset)
+    step, reset = jitted(env, "step"), jitted(env, "reset")
     c = cfg.shapes
     recs = []
     for key in keys:

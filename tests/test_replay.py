@@ -12,6 +12,7 @@ import pytest
 from envs import ethucy
 from envs.config import preset
 from envs.env import FORWARD, SocialNavEnv
+from tests.programs import jitted
 
 
 @pytest.fixture(scope="module")
@@ -42,7 +43,7 @@ def test_pedestrians_move_as_recorded_interpolated_to_the_step(replay_env):
     assert fps == pytest.approx(ethucy.sim_step_s(env.cfg.humans.step_m) / 0.4)
     seen = {"x": 0, "y": 0}
     for k in range(8):
-        ep = jax.jit(env.reset)(jax.random.PRNGKey(k)).pipeline_state.ep
+        ep = jitted(env, "reset")(jax.random.PRNGKey(k)).pipeline_state.ep
         xy, on, valid = np.asarray(ep.replay_xy), np.asarray(ep.replay_on), np.asarray(ep.human_valid)
         assert 1 <= valid.sum() <= 3  # ped 1 is recorded throughout; the others only when in the span
         assert not (on & ~valid[None]).any()
@@ -67,8 +68,8 @@ def test_pedestrians_move_as_recorded_interpolated_to_the_step(replay_env):
 
 def test_absent_pedestrians_are_not_observed_and_cannot_be_hit(replay_env):
     env, _ = replay_env
-    s = jax.jit(env.reset)(jax.random.PRNGKey(0))
-    step = jax.jit(env.step)
+    s = jitted(env, "reset")(jax.random.PRNGKey(0))
+    step = jitted(env, "step")
     for _ in range(20):
         sim = s.pipeline_state
         np.testing.assert_array_equal(np.asarray(s.obs["humans_valid"]),

@@ -48,11 +48,11 @@ def test_bad_flags_name_the_field(argv, field, capsys, tmp_path):
 
 def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
     a, b = tmp_path / "a", tmp_path / "b"
-    # fast_crowd, 2 slots per device: the programs the paired and sweep tests and the explore
-    # notebook's test compile
+    # fast_crowd, 2 slots per device, not recorded: the programs the paired and sweep tests and the
+    # explore notebook's test compile (the saved episodes are the map-file test's)
     common = ["evaluate", "--methods", "astar", "--preset", "fast_crowd", "--episodes", "4", "--batch", "4",
               "--seed", "3"]
-    assert main(common + ["--out", str(a), "--save-episodes"]) == 0
+    assert main(common + ["--out", str(a)]) == 0
     assert main(common + ["--out", str(b)]) == 0
     ra, rb = json.loads((a / "results.json").read_text()), json.loads((b / "results.json").read_text())
     assert ra["methods"] == rb["methods"]  # same seed, same config: identical
@@ -101,12 +101,7 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
         assert m[k]["ci95"] == pytest.approx([x.mean() - half, x.mean() + half], abs=1e-5)
     assert m["SPL"]["mean"] <= m["SR"]["mean"] + 1e-9
     assert ra["episodes"] == 4 and ra["seeds"] == [3]
-    ep = np.load(a / "episodes-astar.npz")
-    E, T1 = ep["robot"].shape[:2]
-    assert E == 4 and T1 == 501 and ep["humans"].shape[:2] == (4, 501) and ep["actions"].shape == (4, 500)
-    assert ep["occupancy"].dtype == bool and ep["occupancy"].shape[0] == 4
-    # the saved trajectory starts at the start pose and its path length matches the metrics
-    np.testing.assert_allclose(ep["robot"][:, 0], ep["start"], atol=1e-6)
+    assert not (a / "episodes-astar.npz").exists()  # trajectories only with --save-episodes
 
 
 def test_importing_prints_nothing():
@@ -247,6 +242,10 @@ def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):
     assert main(["evaluate", "--methods", "astar", "--episodes", "3", "--batch", "2", "--map", str(tmp_path / "m.png"),
                  "--map-resolution", "0.05", "--humans", "1", "--out", str(out), "--save-episodes"]) == 0
     ep = np.load(out / "episodes-astar.npz")
+    T = 500  # the default max_steps: T + 1 poses (the start first), T actions
+    assert ep["robot"].shape == (3, T + 1, 3) and ep["humans"].shape[:2] == (3, T + 1)
+    assert ep["actions"].shape == (3, T) and ep["occupancy"].dtype == bool
+    np.testing.assert_allclose(ep["robot"][:, 0], ep["start"], atol=1e-6)  # it starts at the start pose
     for e in range(3):  # the episodes ran on the given plan
         np.testing.assert_array_equal(ep["occupancy"][e], occ)
     # the saved trajectories' lengths equal the path_m metric of the per-episode CSV

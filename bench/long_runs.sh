@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# The long runs the docs cite that are not finished, in the order they are wanted. Every command
+# The long runs the docs cite, in the order they were wanted (all finished and committed by
+# session 30: a rerun loads their points and rewrites the tables). Every command
 # resumes from the points it finds in its --out folder (a point per method and seed, or per sweep
 # point), so this script can be killed at any moment and started again; a finished command loads
 # everything and rewrites its tables in seconds. CPU hours are for the 2-core machine, idle.

@@ -10,6 +10,8 @@ from __future__ import annotations
 import functools
 
 import jax
+import jax.numpy as jnp
+import numpy as np
 
 
 @functools.lru_cache(maxsize=None)
@@ -23,9 +25,6 @@ def stepped(env, key, actions, pick):
     and step (a loop of sub-millisecond calls: far cheaper in a test than compiling a scanned
     rollout of its own). ``pick(prev, sim)`` (the simulator states before and after a step)
     returns the arrays to keep; returns (the reset state, the kept arrays stacked over the steps)."""
-    import jax.numpy as jnp
-    import numpy as np
-
     reset, step = jitted(env, "reset"), jitted(env, "step")
     first = st = reset(key)
     rows = []
@@ -33,11 +32,9 @@ def stepped(env, key, actions, pick):
         prev = st.pipeline_state
         st = step(st, jnp.int32(a))
         rows.append(jax.tree_util.tree_map(np.asarray, pick(prev, st.pipeline_state)))
-    return first, jax.tree_util.tree_map(lambda *x: np.stack(x), *rows)
+    return first, stacked(rows)
 
 
 def stacked(states):
     """A list of pytrees as one pytree of numpy arrays stacked on a new first axis."""
-    import numpy as np
-
     return jax.tree_util.tree_map(lambda *x: np.stack([np.asarray(v) for v in x]), *states)

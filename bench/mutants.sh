@@ -21,7 +21,9 @@ cd "$D"
 ids=$(python3 -c "
 import sqlite3; c = sqlite3.connect('file:$D/.mutmut-cache.orig?mode=ro', uri=True)
 print(' '.join(str(r[0]) for r in c.execute('select id from Mutant order by id')))")
-cp "$F" "$OUT.orig"
+# the original from git, not the working file: a run killed with a mutant applied leaves it mutated
+# (a restart that copied it would apply every later mutant on top of that one)
+git -C "$D" show "HEAD:$F" > "$OUT.orig"
 for i in $ids; do
   grep -q "^$i	" "$OUT" 2>/dev/null && continue
   cp "$OUT.orig" "$F"

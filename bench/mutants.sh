@@ -8,7 +8,8 @@
 #   /tmp/mmvenv/bin/mutmut run --paths-to-mutate F --runner true   # fills .mutmut-cache; Ctrl-C once it checks
 #   bash bench/mutants.sh /tmp/mut F /tmp/F.tsv tests/test_x.py [more pytest args]
 #
-# Resumes: mutants already in OUT are skipped. MUTMUT (default /tmp/mmvenv/bin/mutmut), PY (default
+# Resumes: mutants already in OUT are skipped. SHARD=k/n: only the mutants whose position in the
+# list is k modulo n (n clones of the project, one per core, each with its own OUT, share a file). MUTMUT (default /tmp/mmvenv/bin/mutmut), PY (default
 # the project's .venv python). Lines marked `# pragma: no mutate` in the clone get no mutants.
 set -u
 D=$1; F=$2; OUT=$3; shift 3
@@ -20,7 +21,8 @@ cd "$D"
 [ -f "$D/.mutmut-cache.orig" ] || cp "$D/.mutmut-cache" "$D/.mutmut-cache.orig"
 ids=$(python3 -c "
 import sqlite3; c = sqlite3.connect('file:$D/.mutmut-cache.orig?mode=ro', uri=True)
-print(' '.join(str(r[0]) for r in c.execute('select id from Mutant order by id')))")
+k, n = map(int, '${SHARD:-0/1}'.split('/'))
+print(' '.join(str(r[0]) for j, r in enumerate(c.execute('select id from Mutant order by id')) if j % n == k))")
 # the original from git, not the working file: a run killed with a mutant applied leaves it mutated
 # (a restart that copied it would apply every later mutant on top of that one)
 git -C "$D" show "HEAD:$F" > "$OUT.orig"

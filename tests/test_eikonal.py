@@ -307,3 +307,22 @@ def test_no_nan_with_nothing_reachable():
     assert np.all(d == UNREACHABLE)
     d = np.asarray(distance_field(np.ones((6, 7), bool), np.zeros((6, 7), bool)))
     assert np.all(d == UNREACHABLE) and np.isfinite(d).all()
+
+
+def test_a_point_source_on_a_free_grid_is_solved_in_one_round_of_the_four_directions():
+    """Fast sweeping's known property (Zhao 2005): with no obstacle, one Gauss-Seidel sweep in each
+    of the four directions gives a point source's exact first-order field, wherever the source
+    is (each quadrant's characteristics are straight lines that one direction follows). The solver
+    then runs one more pair, sees no change and stops on its fixed-point test: 2 rounds, corners,
+    edges and inside alike. A solver that dropped a direction (the same shear twice) still reaches
+    the same field after enough rounds, which only this count sees."""
+    h, w = 11, 17
+    pts = [(0, 0), (0, w - 1), (h - 1, 0), (h - 1, w - 1), (5, 8), (0, 7), (10, 3), (4, 0), (2, 16), (7, 11)]
+    src = np.zeros((len(pts), h, w), bool)
+    for i, (r, c) in enumerate(pts):
+        src[i, r, c] = True
+    free = np.ones((h, w), bool)
+    u, rounds = jax.jit(jax.vmap(lambda s: distance_field(jnp.asarray(free), s, return_rounds=True)))(src)
+    np.testing.assert_array_equal(np.asarray(rounds), 2)
+    for i in range(len(pts)):
+        np.testing.assert_allclose(np.asarray(u[i]), skfmm_ref(free, src[i])[0], atol=1e-4)

@@ -32,7 +32,7 @@ DRAWABLES = {
     "predictions": "{label: [N, K, 2]} predicted trajectories per human (K future positions)",
     "map_obstacles": "bool[W, W] the method's obstacles (depth and collision marks)",
     "map_dynamic": "float[W, W] the dynamic layer's remaining life in [0, 1] (0: none)",
-    "map_field": "float[W, W] the planner's distance field (cells; unreachable >= 5e5)",
+    "map_field": "float[W, W] the planner's distance field (cells; unreachable: sncore.eikonal.reachable False)",
     "map_cells_xy": "[W, W, 2] the world position of each map cell's centre",
 }
 

@@ -73,6 +73,8 @@ def draw_frame(rec, i: int, final: bool = False):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from sncore.eikonal import reachable
+
     fr = rec["frames"][i]
     res = rec["res"]
     Hm, Wm = rec["heights"].shape
@@ -119,7 +121,7 @@ def draw_frame(rec, i: int, final: bool = False):
     ins.set_yticks([])
     if has_map:
         ax2 = axes[1]
-        fld = np.where(fr["map_field"] < 5e5, fr["map_field"], np.nan)
+        fld = np.where(np.asarray(reachable(fr["map_field"])), fr["map_field"], np.nan)
         ax2.imshow(fld, origin="lower", cmap="Blues_r", alpha=0.6)
         if "map_obstacles" in fr:
             ax2.imshow(np.ma.masked_equal(fr["map_obstacles"].astype(float), 0), origin="lower", cmap="Greys",

@@ -12,7 +12,7 @@ import jax.numpy as jnp
 from envs.policy import Policy
 from envs.geometry import cell_of, wrap_angle
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
-from sncore.eikonal import distance_field
+from sncore.eikonal import distance_field, reachable
 
 __all__ = ["astar", "make", "observed_humans", "path_field", "path_target"]
 
@@ -35,7 +35,7 @@ def path_field(sim, res: float, robot_radius: float, extra_m: float = 0.1):
     ep = sim.ep
     walk = ep.clear_m - 1.4143 * res >= robot_radius + extra_m
     f = distance_field(walk, (ep.goal_field <= 0.0) & walk)
-    return jnp.where(f < 5e5, f, ep.goal_field + 1e4)
+    return jnp.where(reachable(f), f, ep.goal_field + 1e4)
 
 
 def path_target(field, pose, goal, res: float, lookahead_m: float = 0.4):
@@ -46,7 +46,7 @@ def path_target(field, pose, goal, res: float, lookahead_m: float = 0.4):
     sr, sc = _lookahead(field, r, c, n)
     stg = jnp.array([sc, sr], jnp.float32) * res
     dist = jnp.linalg.norm(goal - pose[:2])
-    return jnp.where(dist < 2 * lookahead_m, goal, stg), field[r, c] > 5e5
+    return jnp.where(dist < 2 * lookahead_m, goal, stg), ~reachable(field[r, c])
 
 
 def observed_humans(obs, prev_xy, prev_seen):
@@ -86,7 +86,7 @@ def astar(res: float, robot_radius: float = 0.25, success_m: float = 0.2, turn_d
         if forced_forward:
             a = jnp.where(alt >= 3, FORWARD, a)
         r, c = cell_of(pose[:2], res, field.shape)
-        no_path = sim.ep.goal_field[r, c] > 5e5
+        no_path = ~reachable(sim.ep.goal_field[r, c])
         a = jnp.where((dist <= success_m * 0.9) | no_path, STOP, a).astype(jnp.int32)
         is_turn = (a == LEFT) | (a == RIGHT)
         last_turn = (st["last"] == LEFT) | (st["last"] == RIGHT)

@@ -326,3 +326,60 @@ def test_a_point_source_on_a_free_grid_is_solved_in_one_round_of_the_four_direct
     np.testing.assert_array_equal(np.asarray(rounds), 2)
     for i in range(len(pts)):
         np.testing.assert_allclose(np.asarray(u[i]), skfmm_ref(free, src[i])[0], atol=1e-4)
+
+
+def test_bad_grids_are_refused_by_name_and_one_cell_wide_grids_are_solved():
+    """A grid that is not 2-D, a source of another shape or an empty side is refused in one line
+    that names the field and the shapes (each entry point: the solver, its warm start, the batch);
+    grids one cell wide or high, and a single cell, are valid and get their known distances."""
+    one = r"^free and source must be bool\[\.\.\., H, W\] of one shape; got "
+    empty = r"^free must have H >= 1 and W >= 1; got "
+    ok = np.ones((4, 5), bool)
+    cases = [(np.ones(5, bool), np.ones(5, bool), one + r"\(5,\) and \(5,\)$"),
+             (ok, np.ones((4, 6), bool), one + r"\(4, 5\) and \(4, 6\)$"),
+             (np.ones((4, 0), bool), np.ones((4, 0), bool), empty + r"\(4, 0\)$"),
+             (np.ones((0, 4), bool), np.ones((0, 4), bool), empty + r"\(0, 4\)$")]
+    for free, src, msg in cases:
+        with pytest.raises(ValueError, match=msg):
+            distance_field(free, src)
+        with pytest.raises(ValueError, match=msg):  # the new map, then the previous one
+            distance_field_warm(free, src, np.zeros(free.shape, np.float32), free, src)
+        with pytest.raises(ValueError, match=msg):
+            distance_field_warm(ok, ok, np.zeros(ok.shape, np.float32), free, src)
+    with pytest.raises(ValueError, match=empty + r"\(2, 3, 0\)$"):
+        distance_field_batch(np.ones((2, 3, 0), bool), np.ones((2, 3, 0), bool))
+    with pytest.raises(ValueError, match=r"^free must be bool\[B, H, W\]; got shape \(4, 5\)$"):
+        distance_field_batch(ok, ok)
+    for h, w in ((1, 6), (6, 1), (1, 1)):
+        src = np.zeros((h, w), bool)
+        src[0, 0] = True
+        d = np.asarray(distance_field(np.ones((h, w), bool), src))
+        np.testing.assert_allclose(d, np.add.outer(np.arange(h), np.arange(w)).astype(np.float32), atol=1e-5)
+
+
+def test_warm_start_after_the_source_moved_equals_cold_in_both_batch_layouts(random_maps, solved):
+    """The source moves and its old cell stays free: the distances that ran through the old
+    source must be raised too (the warm start resets every value not below the old source's
+    0, i.e. all of them), not only those behind newly blocked cells. Under vmap grid by grid and
+    with the loops batched natively (``parallel_vmap``, the GPU layout): the cold solve's field."""
+    rng = np.random.default_rng(11)
+    picks = list(range(0, len(random_maps), 4))
+    free = np.stack([random_maps[k][1] for k in picks])
+    src = np.stack([random_maps[k][2] for k in picks])
+    prev = solved[picks]
+    moved = np.zeros_like(src)
+    for i, k in enumerate(picks):
+        cells = np.argwhere(np.asarray(reachable(prev[i])) & ~src[i])
+        r, c = cells[rng.integers(len(cells))]
+        moved[i, r, c] = True
+
+    def warm(f, s, pf, pfr, ps):
+        return distance_field_warm(f, s, pf, pfr, ps, max_rounds=200)
+
+    cold = np.asarray(jax.jit(jax.vmap(lambda f, s: distance_field(f, s, max_rounds=200)))(free, moved))
+    seq = np.asarray(jax.jit(jax.vmap(warm))(free, moved, prev, free, src))
+    with parallel_vmap():
+        par = np.asarray(jax.jit(jax.vmap(warm))(free, moved, prev, free, src))
+    np.testing.assert_allclose(seq, cold, atol=1e-4)
+    np.testing.assert_array_equal(par, seq)
+    assert np.all(seq[src] > 0.5)  # the old sources are sources no more

@@ -2,12 +2,16 @@
 # Run mutmut 2.5.1's mutants of one file one at a time (docs/performance.md, "What the tests catch").
 # mutmut's own `run` stops on some files with "Attribute Mutant.line is required"; this loop only
 # asks it for the mutants (`mutmut apply N`) and records pytest's exit code per mutant:
-# 1 killed, 2 the module no longer imports (loud, also killed), 0 survived.
+# 0 survived; any other code killed: 1 a test failed, 2 or 4 collection or a conftest failed (the
+# module no longer imports: loud), 124 the run passed the 600 s timeout (a hang).
 #
 #   git clone -q . /tmp/mut && cd /tmp/mut
 #   /tmp/mmvenv/bin/mutmut run --paths-to-mutate F --runner true   # fills .mutmut-cache; Ctrl-C once it checks
 #   bash bench/mutants.sh /tmp/mut F /tmp/F.tsv tests/test_x.py [more pytest args]
 #
+# A second pass, after tests were added for the survivors: a clone of the new commit (the mutated
+# file unchanged, so the same mutant ids), its cache filled as above, and an OUT that starts as the
+# first pass's killed rows (awk -F'\t' '$2 != 0' first.tsv > second.tsv): only the survivors run.
 # Resumes: mutants already in OUT are skipped. SHARD=k/n: only the mutants whose position in the
 # list is k modulo n (n clones of the project, one per core, each with its own OUT, share a file). MUTMUT (default /tmp/mmvenv/bin/mutmut), PY (default
 # the project's .venv python). Lines marked `# pragma: no mutate` in the clone get no mutants.
@@ -38,4 +42,4 @@ for i in $ids; do
   printf '%s\t%s\t%s\n' "$i" "$?" "$(diff "$OUT.orig" "$F" | grep '^>' | head -1 | cut -c3-200)" >> "$OUT"
 done
 cp "$OUT.orig" "$F"
-echo "killed $(awk -F'\t' '$2==1 || $2==2' "$OUT" | wc -l), survived $(awk -F'\t' '$2==0' "$OUT" | wc -l), null $(awk -F'\t' '$2=="null"' "$OUT" | wc -l)"
+echo "killed $(awk -F'\t' '$2!=0 && $2!="null"' "$OUT" | wc -l), survived $(awk -F'\t' '$2==0' "$OUT" | wc -l), null $(awk -F'\t' '$2=="null"' "$OUT" | wc -l)"

@@ -14,7 +14,8 @@
 # first pass's killed rows (awk -F'\t' '$2 != 0' first.tsv > second.tsv): only the survivors run.
 # Resumes: mutants already in OUT are skipped. SHARD=k/n: only the mutants whose position in the
 # list is k modulo n (n clones of the project, one per core, each with its own OUT, share a file).
-# MUTMUT (default /tmp/mmvenv/bin/mutmut), PY (default the project's .venv python). Lines marked `# pragma: no mutate` in the clone get no mutants.
+# MUTMUT (default /tmp/mmvenv/bin/mutmut), PY (default the project's .venv python).
+# Lines marked `# pragma: no mutate` in the clone get no mutants.
 set -u
 D=$1; F=$2; OUT=$3; shift 3
 MUTMUT=${MUTMUT:-/tmp/mmvenv/bin/mutmut}

@@ -445,3 +445,28 @@ def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose(monkeyp
         fp = fingerprint(env, args.episodes, none)
         for m in ("socialnav_map_plus", "socialnav_map_plus/locked"):
             assert point_path(root / folder / "points", m, 0, fp + method_digest(env, m, none)).exists(), (folder, m)
+
+
+def test_every_switch_variant_is_its_method_with_exactly_its_switch():
+    """Each ablation and switch variant (Table II's, SocialNav-Map+'s, the turning rows) differs
+    from its full method in exactly the fields it is named for, set to the value its name says
+    (written out here, not read from the code's tables), and the full method holds the other value."""
+    table2 = {"no_intermediate_goal": {"intermediate_goal": False}, "no_history": {"history_prediction": False},
+              "no_orientation": {"orientation_prediction": False}, "no_fusion": {"fusion": False},
+              "no_dynamic_obstacles": {"dynamic_obstacles": False}}
+    want = {f"{b}/{a}": (b, sw) for b in ("socialnav_map", "socialnav_map/released") for a, sw in table2.items()}
+    want.update({
+        "socialnav_map_plus/no_safety": ("socialnav_map_plus", {"safety": False}),
+        "socialnav_map_plus/no_velocity": ("socialnav_map_plus", {"velocity_predictor": False}),
+        "socialnav_map_plus/turn_lock": ("socialnav_map_plus", {"turn_lock": True}),
+        "socialnav_map_plus/no_turn_toward": ("socialnav_map_plus", {"safe_turn_toward": False}),
+        "socialnav_map_plus/locked": ("socialnav_map_plus", {"turn_lock": True, "safe_turn_toward": False}),
+        "socialnav_map/velocity": ("socialnav_map", {"velocity_predictor": True}),
+        "socialnav_map/no_turn_lock": ("socialnav_map", {"turn_lock": False}),
+    })
+    assert set(want) <= set(snm.VARIANTS)
+    for name, (base, switch) in want.items():
+        v, full = snm.variant_hyper(name), snm.variant_hyper(base)
+        diff = {k: bool(getattr(v, k)) for k in Hyper.__dataclass_fields__ if getattr(v, k) != getattr(full, k)}
+        assert diff == switch, name
+        assert snm.variant_shapes(name) == snm.variant_shapes(base), name

@@ -383,3 +383,28 @@ def test_warm_start_after_the_source_moved_equals_cold_in_both_batch_layouts(ran
     np.testing.assert_allclose(seq, cold, atol=1e-4)
     np.testing.assert_array_equal(par, seq)
     assert np.all(seq[src] > 0.5)  # the old sources are sources no more
+
+
+def test_batches_that_the_devices_do_not_divide_are_padded_on_three_devices(random_maps, solved, tmp_path):
+    """Three host devices (a fresh process: the count is fixed when jax starts): batches of 1, 4
+    and 5 grids are padded up to a multiple of 3 with empty grids, split and cut back, and each
+    grid gets the field it gets alone (this process has 2 devices, where every odd batch needs
+    the same one pad grid, so only a third device tells a wrong pad from the right one)."""
+    import os
+    import subprocess
+    import sys
+
+    free = np.stack([m[1] for m in random_maps[:5]])
+    src = np.stack([m[2] for m in random_maps[:5]])
+    code = ("import sys, numpy as np, jax; from sncore.eikonal import distance_field_batch; "
+            "d = np.load(sys.argv[1]); assert len(jax.local_devices()) == 3; "
+            "np.savez(sys.argv[1], **{str(b): np.asarray(distance_field_batch(d['free'][:b], d['src'][:b], "
+            "max_rounds=200)) for b in (1, 4, 5)})")
+    path = tmp_path / "grids.npz"
+    np.savez(path, free=free, src=src)
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=3", JAX_PLATFORMS="cpu")
+    run = subprocess.run([sys.executable, "-c", code, str(path)], env=env, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    got = np.load(path)
+    for b in (1, 4, 5):
+        np.testing.assert_array_equal(got[str(b)], solved[:b], err_msg=str(b))

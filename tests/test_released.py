@@ -465,6 +465,10 @@ def test_every_switch_variant_is_its_method_with_exactly_its_switch():
         "socialnav_map/no_turn_lock": ("socialnav_map", {"turn_lock": False}),
     })
     assert set(want) <= set(snm.VARIANTS)
+    for bad in ("socialnav_map/no_such_switch", "socialnav"):  # refused in one line that lists the names
+        for fn in (snm.variant_hyper, snm.variant_shapes, lambda v: snm.make_config(PCFG, None, v)):
+            with pytest.raises(ValueError, match=rf"^unknown variant '{bad}'; allowed: \[.*'socialnav_map/velocity'.*\]$"):
+                fn(bad)
     for name, (base, switch) in want.items():
         v, full = snm.variant_hyper(name), snm.variant_hyper(base)
         diff = {k: bool(getattr(v, k)) for k in Hyper.__dataclass_fields__ if getattr(v, k) != getattr(full, k)}

@@ -474,3 +474,31 @@ def test_every_switch_variant_is_its_method_with_exactly_its_switch():
         diff = {k: bool(getattr(v, k)) for k in Hyper.__dataclass_fields__ if getattr(v, k) != getattr(full, k)}
         assert diff == switch, name
         assert snm.variant_shapes(name) == snm.variant_shapes(base), name
+
+
+@pytest.mark.parametrize("heading", [0.8, 1.3, 2.2, -0.7])
+def test_collision_marks_off_the_axes_match_the_rule_cell_by_cell(heading):
+    """Off the axes the three rows (0.20, 0.225, 0.25 m ahead; the released rule's 0.20 and 0.25)
+    land on different cells: the marks equal a NumPy construction of the rule, 2 * width + 1
+    offsets across the heading per row, each point rounded to its cell (float32, half to even)."""
+    M, res = PCFG.map_cells, PCFG.resolution_m
+    agent = np.array([100.3, 120.6], np.float32)
+    d = np.array([np.cos(heading), np.sin(heading)], np.float32)
+    n = np.array([-d[1], d[0]], np.float32)
+
+    def want(width, released):
+        cells = set()
+        for a in ((0.20, 0.25) if released else (0.20, 0.225, 0.25)):
+            for lat in range(-width, width + 1):
+                p = agent + np.float32(a / res) * d + np.float32(lat) * n
+                c, r = np.round(p).astype(int)
+                if 0 <= c < M and 0 <= r < M:
+                    cells.add((r, c))
+        return cells
+
+    for width in (1, 4):
+        for released in (False, True):
+            m = snm.mark_collision(jnp.zeros((M, M), bool), jnp.asarray(agent), heading, width, PCFG, jnp.bool_(released))
+            got = set(zip(*np.nonzero(np.asarray(m))))
+            assert got == want(width, released), (width, released)
+    assert want(4, False) > want(4, True)  # at these headings the middle row adds cells

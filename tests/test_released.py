@@ -476,29 +476,53 @@ def test_every_switch_variant_is_its_method_with_exactly_its_switch():
         assert snm.variant_shapes(name) == snm.variant_shapes(base), name
 
 
+def _marks_rule(agent, heading, width, released):
+    """The collision-mark rule built in NumPy: per row ahead (0.20, 0.225, 0.25 m; the released
+    rule's 0.20 and 0.25), 2 * width + 1 offsets across the heading, each point rounded to its
+    cell (float32, half to even), the points off the map dropped: a set of (row, col)."""
+    M, res = PCFG.map_cells, PCFG.resolution_m
+    agent = np.asarray(agent, np.float32)
+    d = np.array([np.cos(heading), np.sin(heading)], np.float32)
+    n = np.array([-d[1], d[0]], np.float32)
+    cells = set()
+    for a in ((0.20, 0.25) if released else (0.20, 0.225, 0.25)):
+        for lat in range(-width, width + 1):
+            c, r = np.round(agent + np.float32(a / res) * d + np.float32(lat) * n).astype(int)
+            if 0 <= c < M and 0 <= r < M:
+                cells.add((r, c))
+    return cells
+
+
+def _marks(agent, heading, width, released):
+    M = PCFG.map_cells
+    m = snm.mark_collision(jnp.zeros((M, M), bool), jnp.asarray(agent, jnp.float32), heading, width, PCFG,
+                           jnp.bool_(released))
+    return set(zip(*np.nonzero(np.asarray(m))))
+
+
 @pytest.mark.parametrize("heading", [0.8, 1.3, 2.2, -0.7])
 def test_collision_marks_off_the_axes_match_the_rule_cell_by_cell(heading):
     """Off the axes the three rows (0.20, 0.225, 0.25 m ahead; the released rule's 0.20 and 0.25)
-    land on different cells: the marks equal a NumPy construction of the rule, 2 * width + 1
-    offsets across the heading per row, each point rounded to its cell (float32, half to even)."""
-    M, res = PCFG.map_cells, PCFG.resolution_m
-    agent = np.array([100.3, 120.6], np.float32)
-    d = np.array([np.cos(heading), np.sin(heading)], np.float32)
-    n = np.array([-d[1], d[0]], np.float32)
-
-    def want(width, released):
-        cells = set()
-        for a in ((0.20, 0.25) if released else (0.20, 0.225, 0.25)):
-            for lat in range(-width, width + 1):
-                p = agent + np.float32(a / res) * d + np.float32(lat) * n
-                c, r = np.round(p).astype(int)
-                if 0 <= c < M and 0 <= r < M:
-                    cells.add((r, c))
-        return cells
-
+    land on different cells: the marks equal the rule built in NumPy, cell by cell."""
+    agent = (100.3, 120.6)
     for width in (1, 4):
         for released in (False, True):
-            m = snm.mark_collision(jnp.zeros((M, M), bool), jnp.asarray(agent), heading, width, PCFG, jnp.bool_(released))
-            got = set(zip(*np.nonzero(np.asarray(m))))
-            assert got == want(width, released), (width, released)
-    assert want(4, False) > want(4, True)  # at these headings the middle row adds cells
+            assert _marks(agent, heading, width, released) == _marks_rule(agent, heading, width, released)
+    assert _marks_rule(agent, heading, 4, False) > _marks_rule(agent, heading, 4, True)  # the middle row adds cells
+
+
+def test_collision_marks_at_the_map_edge_keep_row_and_column_0_and_drop_what_falls_off():
+    """Facing an edge from 4.2 cells away: the 0.20 m row lands on column (or row) 0 and is
+    kept, the 0.25 m row falls off the map and is dropped; from 1.2 cells away every mark falls
+    off (none is clipped onto the edge)."""
+    M = PCFG.map_cells
+    for gap, some in ((4.2, True), (1.2, False)):
+        for agent, heading in (((gap, 120.0), math.pi), ((120.0, gap), -math.pi / 2),
+                               ((M - 1 - gap, 120.0), 0.0), ((120.0, M - 1 - gap), math.pi / 2)):
+            want = _marks_rule(agent, heading, 2, False)
+            assert bool(want) == some and len(want) < 3 * 5
+            assert _marks(agent, heading, 2, False) == want, (agent, heading)
+    # off the axis near the far edge: points that round to index M are off the map too
+    agent = (M - 4.7, 120.3)
+    want = _marks_rule(agent, 0.4, 2, False)
+    assert want and _marks(agent, 0.4, 2, False) == want

@@ -190,6 +190,13 @@ def test_window_is_recentred_every_10_steps():
         origins1.append(tuple(np.asarray(info1["window_origin"])))
     assert len(set(origins[:10])) == 1 and origins[10] != origins[9] and origins[11] == origins[10]
     assert origins[10] == origins1[10]  # re-centred: as the every-step window
+    # every 2 steps: kept on odd steps, moved on even ones (the robot moves 2 cells a step)
+    cfg2 = snm.make_config(dataclasses.replace(PCFG, recentre_every=2))
+    st2, origins2 = snm.init(cfg2, _obs([5.0, 5.0, 0.0])), []
+    for t in range(5):
+        st2, _, info2 = ACT(cfg2, st2, _obs([5.0 + 0.1 * t, 5.0, 0.0], goal=(9.5, 5.0)))
+        origins2.append(tuple(np.asarray(info2["window_origin"])))
+    assert [origins2[t] == origins2[t - 1] for t in range(1, 5)] == [True, False, True, False]
     assert len(set(origins1)) == 12  # every step, the window follows the robot
     # near the window's edge it re-centres before the 10th step
     st = snm.init(cfg, _obs([5.0, 5.0, 0.0]))

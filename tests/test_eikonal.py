@@ -1,5 +1,9 @@
 """The Eikonal solver against scikit-fmm, closed-form geometry and itself (warm vs cold)."""
 
+import os
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 import skfmm
@@ -368,7 +372,7 @@ def test_warm_start_after_the_source_moved_equals_cold_in_both_batch_layouts(ran
     src = np.stack([random_maps[k][2] for k in picks])
     prev = solved[picks]
     moved = np.zeros_like(src)
-    for i, k in enumerate(picks):
+    for i in range(len(picks)):
         cells = np.argwhere(np.asarray(reachable(prev[i])) & ~src[i])
         r, c = cells[rng.integers(len(cells))]
         moved[i, r, c] = True
@@ -390,10 +394,6 @@ def test_batches_that_the_devices_do_not_divide_are_padded_on_three_devices(rand
     and 5 grids are padded up to a multiple of 3 with empty grids, split and cut back, and each
     grid gets the field it gets alone (this process has 2 devices, where every odd batch needs
     the same one pad grid, so only a third device tells a wrong pad from the right one)."""
-    import os
-    import subprocess
-    import sys
-
     free = np.stack([m[1] for m in random_maps[:5]])
     src = np.stack([m[2] for m in random_maps[:5]])
     code = ("import sys, numpy as np, jax; from sncore.eikonal import distance_field_batch; "

@@ -5,25 +5,24 @@ from __future__ import annotations
 import dataclasses
 import math
 
+from sncore import camera
+from sncore.fields import check_range, parse_value, split_assignment
 
-def check_range(name: str, value, lo, hi, *, lo_open: bool = False):
-    """Refuse ``value`` outside [lo, hi] (or (lo, hi]) or NaN, in one line naming the field."""
-    ok = (value > lo if lo_open else value >= lo) and value <= hi
-    if not ok or (isinstance(value, float) and math.isnan(value)):
-        left = "(" if lo_open else "["
-        raise ValueError(f"{name} must be in {left}{lo}, {hi}]; got {value!r}")
+__all__ = ["AVOIDANCE", "OBSERVE", "PRESETS", "CameraConfig", "EnvConfig", "HumanConfig", "NoisyObsConfig",
+           "RobotConfig", "SceneConfig", "apply_overrides", "check_range", "preset", "scenario_config"]
 
 
 @dataclasses.dataclass(frozen=True)
 class CameraConfig:
-    """Pinhole depth camera on the robot (defaults: the released code's camera, downsampled)."""
+    """Pinhole depth camera on the robot (defaults: ``sncore.camera``, the released code's camera
+    downsampled, which the method assumes too)."""
 
-    width: int = 80  # pixels; 80x60 keeps a 256-episode step fast (the released code uses 160x120)
-    height: int = 60
-    hfov_deg: float = 79.0
-    height_m: float = 0.88  # camera height above the floor
-    tilt_deg: float = 0.0  # downward tilt; nonzero casts one ray per pixel (slower)
-    max_depth_m: float = 5.0
+    width: int = camera.WIDTH  # pixels
+    height: int = camera.HEIGHT
+    hfov_deg: float = camera.HFOV_DEG
+    height_m: float = camera.HEIGHT_M  # camera height above the floor
+    tilt_deg: float = camera.TILT_DEG  # downward tilt; nonzero casts one ray per pixel (slower)
+    max_depth_m: float = camera.MAX_DEPTH_M
     min_depth_m: float = 0.0
     noise_std_m: float = 0.0  # additive Gaussian noise on valid pixels
 
@@ -199,7 +198,6 @@ class EnvConfig:
     max_steps: int = 500
     success_m: float = 0.2
     psc_m: float = 1.0
-    humans_in_view_only: bool = False  # observation lists only humans in FOV, in range, unoccluded
     # the released benchmark measures success and PSC with geodesic distances (walls count);
     # False: straight-line distances
     geodesic_metrics: bool = False
@@ -208,10 +206,33 @@ class EnvConfig:
     astar_tolerance_deg: float = 0.0
     astar_forced_forward: bool = False
     # what the robot observes of the humans: "oracle" (every human on the floor, through walls:
-    # the paper), "fov" (the humans in view, in range and unoccluded; also humans_in_view_only)
+    # the paper), "fov" (the humans in view, in range and unoccluded)
     # or "noisy" (a detector and tracker over the fov tier: obs_noise)
     observe: str = "oracle"
     obs_noise: NoisyObsConfig = NoisyObsConfig()
+
+    @classmethod
+    def from_dict(cls, d: dict, removed: dict | None = None) -> "EnvConfig":
+        """The EnvConfig a ``dataclasses.asdict`` of one gives back (a results file's
+        configuration). Fields it lacks take their defaults; a field no longer in the config is
+        dropped while it holds the value in ``removed`` ({name: value}), else refused."""
+        groups = {"scene": SceneConfig, "robot": RobotConfig, "camera": CameraConfig, "humans": HumanConfig,
+                  "obs_noise": NoisyObsConfig}
+        known = {f.name for f in dataclasses.fields(cls)}
+        kw = {}
+        for k, v in d.items():
+            if k not in known:
+                if (removed or {}).get(k, object()) == v:
+                    continue
+                raise ValueError(f"env config: unknown field {k!r}")
+            if k in groups:
+                sub = {f.name for f in dataclasses.fields(groups[k])}
+                bad = sorted(set(v) - sub)
+                if bad:
+                    raise ValueError(f"env config: unknown field {k}.{bad[0]}")
+                v = groups[k](**v)
+            kw[k] = v
+        return cls(**kw)
 
     def __post_init__(self):
         if self.observe not in OBSERVE:
@@ -298,10 +319,7 @@ def apply_overrides(cfg: EnvConfig, items) -> EnvConfig:
     ``geodesic_metrics=true``, ...) applied to an EnvConfig; each value is parsed as its field's
     type and validated by the config. Errors name the field."""
     for it in items or []:
-        name, sep, text = it.partition("=")
-        name = name.strip()
-        if not sep:
-            raise ValueError(f"env override expects FIELD=VALUE; got {it!r}")
+        name, text = split_assignment(it, "env override", "FIELD=VALUE")
         parts = name.split(".")
         if len(parts) > 2:
             raise ValueError(f"env field {name!r}: at most one dot (e.g. humans.avoidance)")
@@ -313,16 +331,7 @@ def apply_overrides(cfg: EnvConfig, items) -> EnvConfig:
                              + [f"{g}.{f.name}" for g in ("robot", "humans", "camera", "obs_noise")
                                 for f in dataclasses.fields(getattr(cfg, g))])
             raise ValueError(f"unknown env field {name!r}; allowed: {allowed}")
-        kind = type(getattr(sub, leaf))
-        try:
-            if kind is bool:
-                if text.lower() not in ("true", "false", "1", "0"):
-                    raise ValueError
-                value = text.lower() in ("true", "1")
-            else:
-                value = kind(text)
-        except ValueError:
-            raise ValueError(f"env field {name} must be a {kind.__name__}; got {text!r}") from None
+        value = parse_value(f"env field {name}", text, type(getattr(sub, leaf)).__name__)
         if len(parts) == 2:
             cfg = dataclasses.replace(cfg, **{parts[0]: dataclasses.replace(sub, **{leaf: value})})
         else:

@@ -361,7 +361,7 @@ class SocialNavEnv(Env):
         if cfg.observe == "noisy":
             valid = ep.human_valid & (sim.track_age <= cfg.obs_noise.track_steps)
             xy, heading = sim.track_xy, sim.track_heading
-        elif cfg.humans_in_view_only or cfg.observe == "fov":
+        elif cfg.observe == "fov":
             valid = valid & self.visible(sim)
         obs = {"pose": sim.pose, "goal": ep.goal,
                "humans_xy": xy, "humans_heading": heading, "humans_valid": valid,

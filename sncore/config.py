@@ -11,10 +11,9 @@ import math
 
 import flax.struct
 
-
-def _check(name, value, lo, hi):
-    if not (lo <= value <= hi) or (isinstance(value, float) and math.isnan(value)):
-        raise ValueError(f"{name} must be in [{lo}, {hi}]; got {value!r}")
+from sncore import camera
+from sncore.fields import check_range as _check
+from sncore.fields import parse_value, split_assignment
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,13 +30,13 @@ class PolicyConfig:
     max_disk_cells: int = 10  # largest human-disk radius a sweep may ask for (0.5 m)
     max_dilation_cells: int = 6
     # camera (must match the simulator's)
-    cam_width: int = 80
-    cam_height: int = 60
-    cam_hfov_deg: float = 79.0
-    cam_height_m: float = 0.88
-    cam_tilt_deg: float = 0.0
+    cam_width: int = camera.WIDTH
+    cam_height: int = camera.HEIGHT
+    cam_hfov_deg: float = camera.HFOV_DEG
+    cam_height_m: float = camera.HEIGHT_M
+    cam_tilt_deg: float = camera.TILT_DEG
     depth_min_m: float = 0.5  # usable depth range of the released code
-    depth_max_m: float = 5.0
+    depth_max_m: float = camera.MAX_DEPTH_M
     z_min_m: float = 0.25  # obstacle height band [z_min, camera height + 0.5]
     z_max_extra_m: float = 0.5
     ring_inner_cells: float = 4.0  # short-term goal ring
@@ -94,7 +93,7 @@ class PolicyConfig:
         """A PolicyConfig whose camera fields copy an ``envs.config.CameraConfig``."""
         return PolicyConfig(cam_width=cam.width, cam_height=cam.height, cam_hfov_deg=cam.hfov_deg,
                             cam_height_m=cam.height_m, cam_tilt_deg=cam.tilt_deg,
-                            depth_max_m=min(5.0, cam.max_depth_m), **kw)
+                            depth_max_m=min(camera.MAX_DEPTH_M, cam.max_depth_m), **kw)
 
 
 MAX_MAP_CELLS = 2048
@@ -199,24 +198,13 @@ HYPER_FIELDS = {f.name: f.type for f in dataclasses.fields(Hyper)}
 
 
 def parse_set_values(items) -> dict:
-    """``--set name=value`` strings -> {name: value}; errors name the field and its kind."""
+    """``--set name=value`` strings -> {name: typed value}; errors name the field and its kind."""
     kw = {}
     for it in items or []:
-        if "=" not in it:
-            raise ValueError(f"--set expects name=value; got {it!r}")
-        k, v = it.split("=", 1)
-        k = k.strip()
+        k, v = split_assignment(it, "--set")
         if k not in HYPER_FIELDS:
             raise ValueError(f"--set: unknown hyperparameter {k!r}; allowed: {sorted(HYPER_FIELDS)}")
-        if HYPER_FIELDS[k] in (bool, "bool"):
-            if v.lower() not in ("true", "false", "1", "0"):
-                raise ValueError(f"--set {k} must be true or false; got {v!r}")
-            kw[k] = v.lower() in ("true", "1")
-        else:
-            try:
-                kw[k] = float(v)
-            except ValueError:
-                raise ValueError(f"--set {k} must be a number; got {v!r}") from None
+        kw[k] = parse_value(f"--set {k}", v, HYPER_FIELDS[k])
     return kw
 
 

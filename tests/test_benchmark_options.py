@@ -156,7 +156,7 @@ def test_env_overrides_parse_types_and_refuse_by_name():
     assert cfg.astar_tolerance_deg == 15.0 and cfg.astar_forced_forward is True
     for bad, msg in [("humans.avoidance=walk", "humans.avoidance must be one of"),
                      ("robot.body_length_m=0.3", r"robot.body_length_m must be in \[0.5, 3.0\]"),
-                     ("geodesic_metrics=maybe", "geodesic_metrics must be a bool"),
+                     ("geodesic_metrics=maybe", "env field geodesic_metrics must be true or false; got 'maybe'"),
                      ("robot.wheels=4", "unknown env field 'robot.wheels'"),
                      ("astar_tolerance_deg=120", "astar_tolerance_deg must be in"),
                      ("max_steps", "expects FIELD=VALUE")]:

@@ -179,7 +179,7 @@ def test_set_parses_numbers_and_booleans_and_names_what_it_refuses():
                   "dynamic_obstacles": True}
     assert isinstance(kw["alpha"], float)
     assert parse_set_values(None) == {} and parse_set_values([]) == {}
-    for items, msg in [(["r_human"], r"^--set expects name=value; got 'r_human'"),
+    for items, msg in [(["r_human"], r"^--set expects NAME=VALUE; got 'r_human'"),
                        (["radius=1"], r"^--set: unknown hyperparameter 'radius'; allowed: \["),
                        (["fusion=yes"], r"^--set fusion must be true or false; got 'yes'"),
                        (["alpha=half"], r"^--set alpha must be a number; got 'half'"),

@@ -34,7 +34,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from envs.policy import Policy, static_fn
-from envs.config import check_range
+from sncore.fields import check_range
 from envs.env import SocialNavEnv
 from envs.geometry import wrap_angle
 from envs.raycast import render_depth
@@ -167,7 +167,7 @@ class PPOEnv(Env):
 
     def _obs(self, sim):
         valid = sim.ep.human_valid & sim.humans.present
-        if self.env.cfg.humans_in_view_only:
+        if self.env.cfg.observe == "fov":
             valid = valid & self.env.visible(sim)
         return features(self.pcfg, self.env, sim, valid)
 

@@ -12,6 +12,7 @@ import flax.struct
 import jax
 import jax.numpy as jnp
 
+from envs.rvo import orca_lines, solve
 from envs.geometry import axis_offset, cell_of, disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
 
 __all__ = ["HumanState", "init_humans", "step_humans", "replay_humans"]
@@ -357,9 +358,7 @@ def orca_crowd_velocity(xy, vel_step, pref, speed, valid, robot_xy, robot_step, 
     """Every human's ORCA velocity (m per step) [N, 2]: the one closest to its preferred step
     ``pref`` [N, 2] within its speed ``speed`` [N] and the half-planes of the other present humans
     and of the robot (an agent stepping ``robot_step`` [2]) within ``ORCA_NEIGHBOR_M``, each
-    agent responsible for half (RVO2's ``computeNewVelocity``, ``envs.baselines.orca``)."""
-    from envs.baselines.orca import orca_lines, solve
-
+    agent responsible for half (RVO2's ``computeNewVelocity``, ``envs.rvo``)."""
     N = xy.shape[0]
     pos = jnp.concatenate([xy, robot_xy[None]])
     vels = jnp.concatenate([vel_step, robot_step[None]])

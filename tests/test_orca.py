@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+from envs import rvo
 from envs.baselines import orca
 
 EPS = 1e-5
@@ -133,8 +134,8 @@ def _case(rng, n):
     return pos, vel, others, pref
 
 
-_solve = jax.jit(lambda *a: orca.solve(*a))
-_lines = jax.jit(orca.orca_lines, static_argnums=(7,))
+_solve = jax.jit(lambda *a: rvo.solve(*a))
+_lines = jax.jit(rvo.orca_lines, static_argnums=(7,))
 
 
 def _jax_case(pos, vel, others, pref, r, tau, resp, radius):
@@ -188,7 +189,7 @@ def test_infeasible_fallback_minimises_the_largest_violation():
     # three half-planes that cannot all be met inside the speed circle: v_y >= 0.2, v_y <= -0.2, v_x >= 0.1
     point = jnp.array([[0.0, 0.2], [0.0, -0.2], [0.1, 0.0]], jnp.float32)
     direction = jnp.array([[1.0, 0.0], [-1.0, 0.0], [0.0, -1.0]], jnp.float32)
-    assert int(orca.linear_program2(point, direction, jnp.ones(3, bool), 0.25, jnp.array([0.3, 0.0]))[0]) < 3
+    assert int(rvo.linear_program2(point, direction, jnp.ones(3, bool), 0.25, jnp.array([0.3, 0.0]))[0]) < 3
     v = np.asarray(_solve(point, direction, jnp.ones(3, bool), jnp.float32(0.25), jnp.array([0.3, 0.0])))
     # the two opposite planes cannot both be met closer than 0.2 each (at v_y = 0): the optimum
     viol = [-det(d, v - p) for p, d in zip(np.asarray(point), np.asarray(direction))]

@@ -19,8 +19,7 @@ from sncore import coords, dynamic, planner, prediction, projection, safety
 from sncore.eikonal import distance_field
 from sncore.config import Hyper, PolicyConfig
 
-__all__ = ["SNMConfig", "PolicyState", "init", "act", "make_config", "variant_hyper", "variant_shapes", "VARIANTS",
-           "BASES", "ABLATIONS", "DEPARTURES", "PRE_DEPARTURES_HYPER", "PRE_DEPARTURES_SHAPES"]
+__all__ = ["SNMConfig", "PolicyState", "init", "act", "make_config"]
 
 
 @flax.struct.dataclass
@@ -44,84 +43,10 @@ class PolicyState:
     win_origin: jax.Array = None  # int32[2] (row, col) of the planning window (read when ``recentre_every`` > 1)
 
 
-# The released program's values for every departure (docs/design.md, "Departures"); the
-# quirks the notes name (expired disks erasing walls, the robot's own path forced free over
-# humans, state kept between episodes) are not copied.
-RELEASED_HYPER = {"w_base": 0.1, "alpha": 0.3, "fusion_points": 3.0, "pred_decay": 0.0, "band_footprint": True,
-                  "around_cost": 1.0, "released_clearing": True, "released_marks": True}
-RELEASED_SHAPES = {"window_cells": 480, "recentre_every": 10}
-# snmap's values on every departure row before the departures were measured (pinned: the
-# departures table pairs each row with these, whatever the defaults become)
-PRE_DEPARTURES_HYPER = {"w_base": 1.0, "alpha": 0.5, "fusion_points": 100.0, "pred_decay": -1.0,
-                        "band_footprint": False, "around_cost": 0.0, "released_clearing": False,
-                        "released_marks": False}
-PRE_DEPARTURES_SHAPES = {"window_cells": 192, "recentre_every": 1}
-# each departure alone: the released value of one row, everything else as before the departures
-DEPARTURES = {
-    "window": ({}, RELEASED_SHAPES),  # 480-cell window re-centred every 10 steps (intermediate goal 8 m away)
-    "fusion": ({"w_base": 0.1, "alpha": 0.3, "fusion_points": 3.0}, {}),
-    "footprint": ({"band_footprint": True}, {}),
-    "decay": ({"pred_decay": 0.0}, {}),
-    "around": ({"around_cost": 1.0}, {}),
-    "clearing": ({"released_clearing": True}, {}),
-    "marks": ({"released_marks": True}, {}),
-}
-# SocialNav-Map+ (a method of this project, not the paper's): the constant-velocity predictor in
-# place of the paper's fusion (the velocity predictor with lag decay 0, scale 1, no damping: the
-# model the calibrated one has not yet beaten on scenes it was not fitted on) and the next-step
-# safety layer (``sncore.safety``), turning as the released code does (no no-dithering lock) and
-# with the layer's waits turning toward the planner's target (chosen on development seeds 100-101,
-# docs/design.md "Turning"). Each addition is a switch: socialnav_map_plus/no_... (turn_lock puts
-# the lock back).
-PLUS_HYPER = {"velocity_predictor": True, "v_lag_decay": 0.0, "v_scale": 1.0, "v_damping": 1.0, "safety": True,
-              "turn_lock": False, "safe_turn_toward": True}
-PLUS_ABLATIONS = {"no_safety": {"safety": False}, "no_velocity": {"velocity_predictor": False},
-                  "turn_lock": {"turn_lock": True}, "no_turn_toward": {"safe_turn_toward": False}}
-# full methods: (Hyper values, PolicyConfig values)
-BASES = {"socialnav_map": ({}, {}), "socialnav_map/released": (RELEASED_HYPER, RELEASED_SHAPES),
-         "socialnav_map_plus": (PLUS_HYPER, {}),
-         "socialnav_map/pre_departures": (PRE_DEPARTURES_HYPER, PRE_DEPARTURES_SHAPES)}
-BASES.update({f"socialnav_map/released_{k}": ({**PRE_DEPARTURES_HYPER, **h}, {**PRE_DEPARTURES_SHAPES, **sh})
-              for k, (h, sh) in DEPARTURES.items()})
-# Table II's variants, each a switch on top of a full method: METHOD/no_...
-ABLATIONS = {"no_intermediate_goal": {"intermediate_goal": False}, "no_history": {"history_prediction": False},
-             "no_orientation": {"orientation_prediction": False}, "no_fusion": {"fusion": False},
-             "no_dynamic_obstacles": {"dynamic_obstacles": False}}
-# name -> (full method, switch)
-VARIANTS = {name: (name, {}) for name in BASES}
-VARIANTS.update({f"{b}/{a}": (b, sw) for b in ("socialnav_map", "socialnav_map/released") for a, sw in ABLATIONS.items()})
-VARIANTS["socialnav_map/velocity"] = ("socialnav_map", {"velocity_predictor": True})
-# the no-dithering rule off (the released code's turns): its effect, measured alone
-VARIANTS["socialnav_map/no_turn_lock"] = ("socialnav_map", {"turn_lock": False})
-# SocialNav-Map+ as first shipped (session 23: the lock, and the layer's waits turning left), the
-# reference of the turning measurements
-VARIANTS["socialnav_map_plus/locked"] = ("socialnav_map_plus", {"turn_lock": True, "safe_turn_toward": False})
-VARIANTS.update({f"socialnav_map_plus/{a}": ("socialnav_map_plus", sw) for a, sw in PLUS_ABLATIONS.items()})
-
-
-def _variant(variant: str):
-    if variant not in VARIANTS:
-        raise ValueError(f"unknown variant {variant!r}; allowed: {sorted(VARIANTS)}")
-    return VARIANTS[variant]
-
-
-def variant_shapes(variant: str) -> dict:
-    """The PolicyConfig values a variant's full method sets (the released window, say)."""
-    return dict(BASES[_variant(variant)[0]][1])
-
-
-def variant_hyper(variant: str, overrides: dict | None = None) -> Hyper:
-    """The variant's Hyper: its full method's values, then ``overrides`` (a user's settings),
-    then the variant's switch (which always wins)."""
-    base, switch = _variant(variant)
-    return Hyper(**BASES[base][0]).replace(**(overrides or {})).replace(**switch)
-
-
-def make_config(shapes: PolicyConfig, hyper: Hyper | None = None, variant: str = "socialnav_map") -> SNMConfig:
-    """``hyper``: a complete Hyper (the variant's switch is applied on top), or None for the
-    variant's own values (``variant_hyper``)."""
-    _, switch = _variant(variant)
-    hyper = variant_hyper(variant) if hyper is None else hyper.replace(**switch)
+def make_config(shapes: PolicyConfig, hyper: Hyper | None = None) -> SNMConfig:
+    """The policy's configuration: ``shapes`` and ``hyper`` (default ``Hyper()``), range-checked
+    (one line naming the field). A named variant's configuration: ``sncore.variants.config``."""
+    hyper = Hyper() if hyper is None else hyper
     hyper.validate(shapes)
     return SNMConfig(shapes=shapes, hyper=jax.tree_util.tree_map(jnp.asarray, hyper))
 

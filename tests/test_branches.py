@@ -16,6 +16,7 @@ from envs.env import FORWARD, LEFT, RIGHT, SocialNavEnv
 from envs.raycast import render_depth
 from sncore import coords, planner, projection
 from sncore import policy as snm
+from sncore import variants
 from sncore.config import PolicyConfig
 from tests.programs import jitted
 
@@ -254,7 +255,7 @@ def test_no_dithering_a_turn_right_after_the_opposite_turn_keeps_turning_the_sam
     assert int(act(cfg, st.replace(last=jnp.int32(planner.LEFT)), obs)[1]) == planner.LEFT
     assert int(act(cfg, st.replace(last=jnp.int32(planner.RIGHT)), obs)[1]) == planner.RIGHT
     # the rule off (``turn_lock`` False, the released code's turns): it turns right at once
-    free = snm.make_config(PCFG, snm.variant_hyper("socialnav_map/no_turn_lock"))
+    free = variants.config(PCFG, "socialnav_map/no_turn_lock")
     assert int(act(free, st.replace(last=jnp.int32(planner.LEFT)), obs)[1]) == planner.RIGHT
     ahead = _obs(pose, [7.0, 5.0], _depth(hm, pose))
     assert int(act(cfg, snm.init(cfg, ahead).replace(last=jnp.int32(planner.LEFT)), ahead)[1]) == planner.FORWARD

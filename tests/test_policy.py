@@ -13,6 +13,7 @@ from envs.env import SocialNavEnv
 from experiments.reference import ReferencePolicy
 from sncore import coords, dynamic, prediction, projection
 from sncore import policy as snm
+from sncore import variants
 from sncore.config import Hyper, PolicyConfig, parse_set
 from tests.programs import jitted
 from tests.test_raycast import _render_depth
@@ -382,7 +383,7 @@ def _walking_human_obs(t, pose=(5.0, 5.0, 0.0)):
 
 
 def _run_variant(variant, steps=6):
-    cfg = snm.make_config(PCFG, Hyper(d_step=0.1), variant)
+    cfg = variants.config(PCFG, variant, {"d_step": 0.1})
     st = snm.init(cfg, _walking_human_obs(0))
     act = jax.jit(snm.act)
     for t in range(steps):
@@ -426,7 +427,7 @@ def test_variant_without_intermediate_goal_keeps_the_bearing():
     obs = _obs(pose, [15.0, 9.0], depth_of(hm, pose))  # 10.8 m away: outside the 3.2 m window
     out = {}
     for v in ["socialnav_map", "socialnav_map/no_intermediate_goal"]:
-        cfg = snm.make_config(PCFG, None, v)
+        cfg = variants.config(PCFG, v)
         _, _, info = jax.jit(snm.act)(cfg, snm.init(cfg, obs), obs)
         r0, c0 = np.asarray(info["window_origin"])
         g = np.asarray(info["goal_window"]) + [c0, r0]

@@ -191,7 +191,7 @@ def _plus_step(hyper, wall_ahead, ys=(6.1, 6.0)):
 
 
 def test_the_layer_steps_the_robot_out_of_a_humans_way_in_the_policy():
-    from sncore.policy import variant_hyper
+    from sncore.variants import variant_hyper
 
     plus, off = variant_hyper("socialnav_map_plus"), variant_hyper("socialnav_map_plus/no_safety")
     a_off, ev_off, _ = _plus_step(off, wall_ahead=False)

@@ -14,30 +14,25 @@ from __future__ import annotations
 import argparse
 import pathlib
 
+from experiments import table2
+from experiments.files import write_figure, write_json, write_text
+from experiments.flags import add_common, run_of
+from experiments.hosts import is_main
+from experiments.mechanism import measure
+from experiments.run import evaluate_run
 from experiments.table2 import PAPER, ROWS
+from sncore.variants import ABLATED, ablation_of
 
 FULL = "socialnav_map"
-# the methods whose variants exist: Table II's for the paper's method, SocialNav-Map+'s own switches
-FULL_METHODS = ("socialnav_map", "socialnav_map/released", "socialnav_map_plus")
 VARIANTS = [f"{FULL}/{r}" for r in ROWS]
 # the paper's Table II (Final x100), by row
 PAPER_ROW_FINAL = {row: v[-1] for row, v in PAPER.items()}
 PAPER_FINAL = {(f"{FULL}/{r}" if r else FULL): v for r, v in PAPER_ROW_FINAL.items()}
 
 
-def methods_of(full: str):
-    """A full method and its variants: the five Table II rows, or SocialNav-Map+'s switches
-    (``sncore.policy.PLUS_ABLATIONS``: each addition off in turn)."""
-    if full == "socialnav_map_plus":
-        from sncore.policy import PLUS_ABLATIONS
-
-        return [full] + [f"{full}/{r}" for r in PLUS_ABLATIONS]
-    return [full] + [f"{full}/{r}" for r in ROWS]
-
-
 def paper_final(method: str):
     """The paper's Final (x100) for the Table II row a method name stands for."""
-    for full in FULL_METHODS:
+    for full in ABLATED:
         if method == full:
             return PAPER_ROW_FINAL[""]
         if method.startswith(full + "/") and method[len(full) + 1:] in ROWS:
@@ -73,41 +68,27 @@ def bar_chart(doc, path, metric: str = "Final"):
     ax.legend(fontsize=7, loc="lower left")
     ax.set_title("Ablation (Table II), 95% bootstrap intervals", fontsize=9)
     fig.tight_layout()
-    from experiments.files import write_figure
-
     write_figure(fig, path)
     plt.close(fig)
 
 
 def run(args) -> int:
-    from experiments import table2
-    from experiments.evaluate import run_evaluation
-    from experiments.files import write_json, write_text
-    from experiments.flags import check_common
-    from experiments.hosts import is_main
-
     fulls = [m for m in args.method.split(",") if m]
-    bad = [m for m in fulls if m not in FULL_METHODS]
-    if bad or not fulls or len(set(fulls)) != len(fulls):
-        raise ValueError(f"--method must list full methods from {list(FULL_METHODS)}; got {args.method!r}")
-    methods = [m for full in fulls for m in methods_of(full)]
-    args.paired_with = fulls[0]
-    check_common(args, methods)
-    doc = run_evaluation(args, methods, label="ablation")
+    if not fulls or len(set(fulls)) != len(fulls):
+        raise ValueError(f"--method must list full methods from {list(ABLATED)}; got {args.method!r}")
+    methods = [m for full in fulls for m in ablation_of(full)]
+    r = run_of(args, methods, "ablation", paired_with=fulls[0])
+    res = evaluate_run(r)
+    doc = res.doc
     mech = {}
     if args.mechanism:
-        from experiments.flags import build_env
-        from experiments.mechanism import measure
-        from experiments.points import fingerprint
-        from sncore.config import PolicyConfig, parse_set
-
-        env = build_env(args)
-        hyper = parse_set(args.set).validate(PolicyConfig())
+        env = r.env.build()
         for full in fulls:
-            mech[full] = measure(env, full, methods_of(full)[1:], args.mechanism, args.seed, args.batch, hyper,
-                                 pathlib.Path(args.out) / "points", fingerprint(env, args.mechanism, hyper))
+            spec = next(s for s in r.methods if s.name == full)
+            mech[full] = measure(env, full, ablation_of(full)[1:], args.mechanism, r.seeds[0], r.batch,
+                                 spec.settings_dict, pathlib.Path(r.out) / "points")
     if is_main():
-        out = pathlib.Path(args.out)
+        out = pathlib.Path(r.out)
         rep = table2.report((out / "episodes.csv").read_text(), fulls, mech)  # Table II's full methods only
         if rep:
             doc["table2"] = rep
@@ -118,19 +99,17 @@ def run(args) -> int:
             write_text(out / "table.md", table2.markdown(rep))
             write_text(out / "table.tex", table2.latex(rep))
             table2.figure(rep, out / "table2.png")
-        bar_chart({**doc, "methods": {m: doc["methods"][m] for m in methods_of(fulls[0])}}, out / "ablation.png")
+        bar_chart({**doc, "methods": {m: doc["methods"][m] for m in ablation_of(fulls[0])}}, out / "ablation.png")
         if rep:
             print("\n" + table2.markdown(rep))
     return 0
 
 
 def add_parser(sub):
-    from experiments.flags import add_common
-
     p = sub.add_parser("ablation", help="the full method and the Table II variants on the same episodes",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--method", default=FULL, help="comma-separated full methods whose variants run (Table II's, or SocialNav-Map+'s switches): "
-                   f"{', '.join(FULL_METHODS)}")
+                   f"{', '.join(ABLATED)}")
     p.add_argument("--out", default="runs/ablation", help="output folder")
     p.add_argument("--mechanism", type=int, default=0, metavar="N",
                    help="also measure, on the full method's first N episodes of --seed, the share of steps at "

@@ -10,6 +10,7 @@ import time
 import numpy as np
 
 from experiments.progress import Progress
+from sncore.fields import check_range
 
 
 def door_map(rng: np.random.Generator, h: int, w: int | None = None, n_walls: int = 4,
@@ -215,10 +216,8 @@ def run(args) -> int:
     import jax
 
     batches = _positive_list(args.batch, "--batch", 1, 4096)
-    if not 1 <= args.repeats <= 100:
-        raise ValueError(f"--repeats must be in [1, 100]; got {args.repeats}")
-    if not 1 <= args.steps <= 10000:
-        raise ValueError(f"--steps must be in [1, 10000]; got {args.steps}")
+    check_range("--repeats", args.repeats, 1, 100)
+    check_range("--steps", args.steps, 1, 10000)
     targets = ["policy", "end_to_end", "eikonal"] if args.target == "all" else [args.target]
     pools = [p for p in args.pool.split(",") if p]
     if not pools or any(p not in ("serial", "lockstep") for p in pools):

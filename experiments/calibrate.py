@@ -8,14 +8,13 @@ share of waypoints drawn near the robot's path are varied; the kinematics stay t
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import sys
 import time
 
 
 def main(argv=None):
-    from experiments.cli import use_both_cores
+    from experiments.hosts import use_both_cores
 
     use_both_cores()
     p = argparse.ArgumentParser(prog="python -m experiments.calibrate")
@@ -28,27 +27,21 @@ def main(argv=None):
     p.add_argument("--method", default="astar")
     a = p.parse_args(argv)
 
-    from envs.config import preset
-    from envs.env import SocialNavEnv
     from envs.metrics import aggregate
-    from experiments.methods import method_registry
-    from experiments.points import episode_keys
-    from envs.rollout import run_episodes
+    from experiments.run import EnvSpec, Run, evaluate_run
 
-    base = preset(a.preset, scenario=a.scenario)
     for area in [float(x) for x in a.area.split(",")]:
         for onp in [float(x) for x in a.on_path.split(",")]:
-            cfg = dataclasses.replace(base, humans=dataclasses.replace(base.humans, area_per_human_m2=area,
-                                                                        on_path_prob=onp))
-            env = SocialNavEnv(cfg)
-            pol = method_registry()[a.method](env)
+            env = EnvSpec(preset=a.preset, scenario=a.scenario,
+                          env=(f"humans.area_per_human_m2={area}", f"humans.on_path_prob={onp}"))
             for seed in [int(s) for s in a.seeds.split(",")]:
                 t = time.time()
-                out = run_episodes(env, pol, episode_keys(seed, a.episodes), slots=64)
-                agg = aggregate(out["metrics"])
+                res = evaluate_run(Run(env=env, methods=(a.method,), episodes=a.episodes, seeds=(seed,), batch=64),
+                                   progress="none", verbose=False)
+                agg = aggregate(res.per[a.method])
                 row = {"preset": a.preset, "method": a.method, "area_per_human_m2": area, "on_path_prob": onp,
                        "seed": seed, "episodes": a.episodes, "wall_s": round(time.time() - t, 1),
-                       "redrawn": int((out["redraws"] > 0).sum()),
+                       "redrawn": int((res.raw[a.method]["redraws"] > 0).sum()),
                        **{k: round(100 * agg[k]["mean"], 2) for k in ("SR", "SPL", "PSC", "H_Coll", "Final")},
                        "steps": round(agg["steps"]["mean"], 1)}
                 print(json.dumps(row), flush=True)

@@ -6,14 +6,7 @@ import argparse
 import os
 import sys
 
-
-def use_both_cores():
-    # Must happen before jax is imported: one XLA host device per core, so that
-    # batched work can be sharded across them (about 1.8x on 2 cores).
-    flag = "--xla_force_host_platform_device_count"
-    if flag not in os.environ.get("XLA_FLAGS", ""):
-        n = max(1, min(os.cpu_count() or 1, 8))
-        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {flag}={n}").strip()
+from experiments.hosts import use_both_cores
 
 
 def _quiet_xla():
@@ -36,6 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
         render,
         sweep,
         train_ppo,
+        verify,
     )
 
     p = argparse.ArgumentParser(prog="snmap", description=__doc__)
@@ -50,6 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
     predict_eval.add_parser(sub)
     train_ppo.add_parser(sub)
     compare.add_parser(sub)
+    verify.add_parser(sub)
     return p
 
 

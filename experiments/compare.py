@@ -12,16 +12,15 @@ the same episode and is left out (counted). No simulation: it reads files only.
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import pathlib
 
 import numpy as np
 
 from experiments.files import write_json, write_text
+from experiments.results import load_results
 from experiments.stats import LABELS, METRICS, paired
 
-__all__ = ["load_run", "compare", "config_differences", "draw_differences", "markdown"]
+__all__ = ["compare", "config_differences", "draw_differences", "markdown"]
 
 _KEYS = ("method", "seed", "episode", "redraws")
 
@@ -39,34 +38,6 @@ DRAW_FIELDS = ("preset", "scene.", "robot.radius_m", "humans.max_humans", "human
                "humans.fixed_count", "humans.area_per_human_m2", "humans.radius_m", "humans.waypoints",
                "humans.on_path_prob", "humans.route_res_m", "humans.start_in_footprint", "humans.step_m",
                "humans.speed_lo", "humans.speed_hi", "humans.route")
-
-
-def load_run(folder) -> tuple[dict, dict]:
-    """(rows, config) of a results folder: rows[method][(seed, episode)] = {column: float} from
-    ``episodes.csv``; config = results.json's scenario config and preset ({} without the file)."""
-    folder = pathlib.Path(folder)
-    path = folder / "episodes.csv"
-    if not path.is_file():
-        raise ValueError(f"{folder}: no episodes.csv (a folder written by snmap evaluate, ablation or sweep)")
-    rows: dict = {}
-    with open(path, newline="") as fh:
-        reader = csv.DictReader(fh)
-        missing = [k for k in ("method", "seed", "episode") + tuple(METRICS) if k not in (reader.fieldnames or [])]
-        if missing:
-            raise ValueError(f"{path}: missing column(s) {missing}")
-        for line, r in enumerate(reader, start=2):
-            try:
-                key = (int(r["seed"]), int(r["episode"]))
-                vals = {k: float(v) for k, v in r.items() if k not in ("method", "seed", "episode") and v != ""}
-            except ValueError as e:
-                raise ValueError(f"{path} line {line}: {e}") from None
-            rows.setdefault(r["method"], {})[key] = vals
-    config = {}
-    res = folder / "results.json"
-    if res.is_file():
-        doc = json.loads(res.read_text())
-        config = {"preset": doc.get("preset"), **(doc.get("scenario") or {}).get("config", {})}
-    return rows, config
 
 
 def config_differences(a: dict, b: dict, prefix: str = "") -> list[tuple[str, object, object]]:
@@ -164,8 +135,8 @@ def markdown(result: dict, base_name: str, other_name: str, diffs) -> str:
 
 
 def run(args) -> int:
-    base, cfg_a = load_run(args.base)
-    other, cfg_b = load_run(args.other)
+    base, cfg_a = load_results(args.base)
+    other, cfg_b = load_results(args.other)
     methods = [m for m in args.methods.split(",") if m] if args.methods else None
     result = compare(base, other, methods)
     diffs = config_differences(cfg_a, cfg_b)

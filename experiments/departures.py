@@ -15,8 +15,19 @@ from __future__ import annotations
 
 import argparse
 import copy
+import csv
 import json
 import pathlib
+
+import numpy as np
+
+from experiments import stats
+from experiments.files import write_text
+from experiments.flags import add_common, run_of
+from experiments.hosts import is_main
+from experiments.run import evaluate_run, finished
+from experiments.stats import paired
+from sncore.variants import DEPARTURES
 
 # row -> (the paper's text, the released code, snmap's default)
 METHOD_ROWS = {
@@ -120,8 +131,6 @@ def method_table(doc, whole=None) -> str:
 
 def _per_episode(folder: pathlib.Path):
     """{method: {(seed, episode): {metric: value}}} from a run's episodes.csv."""
-    import csv
-
     per = {}
     for r in csv.DictReader((folder / "episodes.csv").read_text().splitlines()):
         per.setdefault(r["method"], {})[(int(r["seed"]), int(r["episode"]))] = {k: float(r[k]) for k in METRICS}
@@ -132,9 +141,7 @@ def bench_table(out: pathlib.Path) -> str:
     """One line per (benchmark row, method): H-Coll as is and with the rule, and the paired
     difference of H-Coll and Final (x100, 95% interval) over the episodes both runs hold (the same
     keys: the same layouts, starts, goals and routes; the rule changes what happens in them)."""
-    import numpy as np
 
-    from experiments.stats import paired
 
     base = out / "benchmark" / "default"
     if not (base / "episodes.csv").exists():
@@ -162,30 +169,18 @@ def bench_table(out: pathlib.Path) -> str:
     return "\n".join(lines)
 
 
-def finished_doc(args, methods):
-    """The paired summary of the methods whose points (``evaluate``'s, in ``OUT/points``) have all
-    their seeds finished, without running anything: for ``--table-only`` while a run goes on."""
-    import numpy as np
+def finished_doc(run):
+    """The paired summary of the methods of ``run`` whose points (in ``run.out``) have all their
+    seeds finished by today's code, without running anything: for ``--table-only`` while a run
+    goes on."""
 
-    from experiments import stats
-    from experiments.flags import build_env
-    from experiments.points import fingerprint, load_point, method_digest, point_path
-    from sncore.config import parse_set
 
-    env = build_env(args)
-    hyper = parse_set(args.set)
-    fp = fingerprint(env, args.episodes, hyper)
-    seeds = [args.seed + k for k in range(args.seeds)]
-    per = {}
-    for m in methods:
-        parts = []
-        for s in seeds:
-            f = point_path(pathlib.Path(args.out) / "points", m, s, fp + method_digest(env, m, hyper))
-            parts.append(load_point(f, args.episodes) if f.exists() else None)
-        if all(p is not None for p in parts):
-            per[m] = {k: np.concatenate([p["metrics"][k] for p in parts]) for k in stats.METRICS}
-    seed_of = np.repeat(seeds, args.episodes)
-    doc = {"episodes": args.episodes, "seeds": seeds, "methods": {}}
+    done = finished(run)
+    seeds = list(run.seeds)
+    per = {m: {k: np.concatenate([done[m][s]["metrics"][k] for s in seeds]) for k in stats.METRICS}
+           for m in run.labels if set(done.get(m, {})) == set(seeds)}
+    seed_of = np.repeat(seeds, run.episodes)
+    doc = {"episodes": run.episodes, "seeds": seeds, "methods": {}}
     for m, v in per.items():
         doc["methods"][m] = {k: stats.summarise(v[k], seed_of) for k in stats.METRICS}
         refs = [r for r in (REF, "socialnav_map") if r in per and r != m
@@ -197,12 +192,6 @@ def finished_doc(args, methods):
 
 
 def run(args) -> int:
-    from experiments.evaluate import run_evaluation
-    from experiments.files import write_text
-    from experiments.flags import check_common
-    from experiments.hosts import is_main
-    from sncore.policy import DEPARTURES
-
     out = pathlib.Path(args.out)
     if args.part in ("method", "all"):
         rows = [r for r in args.rows.split(",") if r] if args.rows else list(DEPARTURES)
@@ -212,19 +201,16 @@ def run(args) -> int:
         methods = [REF] + [f"socialnav_map/released_{k}" for k in rows] + ["socialnav_map"]
         if args.whole:
             methods.append("socialnav_map/released")
+        every = [REF] + [f"socialnav_map/released_{k}" for k in DEPARTURES] + ["socialnav_map", "socialnav_map/released"]
         if not args.table_only:
-            a = copy.copy(args)
-            a.paired_with = REF
-            check_common(a, methods)
-            run_evaluation(a, methods, label="departures")
+            evaluate_run(run_of(args, methods, "departures", paired_with=REF))
             # the folder's results files hold every finished row, not only those of --rows
-            # (run_evaluation writes what it is given; every point is there, so this only loads)
-            every = [REF] + [f"socialnav_map/released_{k}" for k in DEPARTURES] + ["socialnav_map", "socialnav_map/released"]
-            done = [m for m in every if m in finished_doc(args, every)["methods"]]
+            # (every point is there, so this only loads)
+            done = [m for m in every if m in finished_doc(run_of(args, every, "departures", paired_with=REF))["methods"]]
             if set(done) - set(methods):
-                run_evaluation(a, done, label="departures")
+                evaluate_run(run_of(args, done, "departures", paired_with=REF))
             methods = list(dict.fromkeys(methods + done))
-        doc = finished_doc(args, methods)  # from the points: the same table whether run or read
+        doc = finished_doc(run_of(args, methods, "departures", paired_with=REF))  # the same table whether run or read
         wf = out / "whole" / "results.json"
         whole = json.loads(wf.read_text()) if wf.exists() else None
         if REF in doc["methods"] and is_main():
@@ -237,18 +223,14 @@ def run(args) -> int:
         for row, envs in [("default", []), *((r, v[2]) for r, v in BENCH_ROWS.items()), ("released", BENCH_ALL)]:
             a = copy.copy(args)
             a.env = list(args.env) + envs
-            a.out = str(out / "benchmark" / row)
-            a.paired_with = "astar"
-            check_common(a, BENCH_METHODS)
-            run_evaluation(a, BENCH_METHODS, label=f"benchmark departure {row}")
+            evaluate_run(run_of(a, BENCH_METHODS, f"benchmark departure {row}", out=out / "benchmark" / row,
+                                paired_with="astar"))
         if is_main():
             write_text(out / "benchmark.md", bench_table(out) + "\n")
     return 0
 
 
 def add_parser(sub):
-    from experiments.flags import add_common
-
     p = sub.add_parser("departures", help="snmap's departures from the released method and benchmark, one at a time",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--part", choices=["method", "benchmark", "all"], default="all", help="which rows to run")

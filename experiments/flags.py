@@ -1,116 +1,119 @@
-"""The flags shared by the commands that build an environment and run episodes on it, and the
-environment they describe.
+"""The flags shared by the commands that build an environment and run episodes on it, turned
+into run values (``experiments.run``).
 
-``add_common`` adds them to a subcommand, ``check_common`` validates the run-size flags and
-``build_env`` turns them into a ``SocialNavEnv`` (preset, scenario or map file, humans, ``--env``
-overrides). The library's errors name config fields; this module names the flags.
+``add_common`` adds them to a subcommand; ``env_spec`` and ``run_of`` turn them into an
+``EnvSpec`` and a ``Run``; ``method_specs`` gives each method the ``--set`` values it takes.
 """
 
 from __future__ import annotations
 
-import dataclasses
+from experiments.methods import PPO_METHODS, resolve
+from experiments.run import EnvSpec, MethodSpec, Run
+from sncore.config import HYPER_FIELDS
+from sncore.fields import check_range, split_assignment
 
-__all__ = ["FIELD_FLAGS", "add_common", "as_flag", "build_env", "check_common", "check_map_has_episodes"]
-
-
-# the library's errors name config fields; the commands name the flags that set them
-FIELD_FLAGS = {"scene.scenario": "--scenario", "preset": "--preset"}
-
-
-def as_flag(message: str) -> str:
-    """A library error about a field that a flag sets, reworded to name the flag."""
-    for field, flag in FIELD_FLAGS.items():
-        if message.startswith(field + " "):
-            return flag + message[len(field):]
-    return message
+__all__ = ["add_common", "build_env", "env_spec", "method_specs", "parse_params", "run_of", "set_values",
+           "split_methods"]
 
 
-# --humans-model -> humans.avoidance ("" keeps the preset's: the released waypoint walkers)
-HUMAN_MODELS = {"walkers": "", "social_force": "social_force", "sfm": "social_force", "orca": "orca"}
+def env_spec(args):
+    """The ``experiments.run.EnvSpec`` of ``args`` (``add_common``'s flags; ``--humans-in-view``
+    is ``--observe fov``)."""
+    observe = getattr(args, "observe", None)
+    if getattr(args, "humans_in_view", False):
+        if observe not in (None, "fov"):
+            raise ValueError(f"--humans-in-view is --observe fov; it cannot be combined with --observe {observe}")
+        observe = "fov"
+    return EnvSpec(preset=getattr(args, "preset", None) or "socialnav_map", scenario=args.scenario, map=args.map,
+                   map_resolution=args.map_resolution, humans=args.humans,
+                   humans_react=bool(getattr(args, "humans_react", False)),
+                   humans_model=getattr(args, "humans_model", None), observe=observe,
+                   env=tuple(getattr(args, "env", None) or ()))
 
 
 def build_env(args):
     """The environment of ``args`` (``add_common``'s flags); a bad flag fails in one line naming it."""
-    from envs.config import apply_overrides, preset, scenario_config
-    from envs.env import SocialNavEnv
-    from envs.floorplan import load_map_file
-    from experiments.methods import policy_config
+    return env_spec(args).build()
 
-    try:
-        cfg = preset(getattr(args, "preset", None) or "socialnav_map", scenario=args.scenario)
-    except ValueError as e:
-        raise ValueError(as_flag(str(e))) from None
-    heights = None
-    if args.map:
-        heights = load_map_file(args.map, args.map_resolution)
-        scene = scenario_config(args.scenario, resolution_m=args.map_resolution,
-                                size_m=max(heights.shape) * args.map_resolution)
-        cfg = dataclasses.replace(cfg, scene=scene)
-    if args.humans is not None and not 0 <= args.humans <= 16:
-        raise ValueError(f"--humans must be in [0, 16]; got {args.humans}")
-    hum = cfg.humans
-    if cfg.scene.scenario == "ethucy":  # replayed crowds: as many of the recording's pedestrians as fit
-        hum = dataclasses.replace(hum, max_humans=16 if args.humans is None else max(args.humans, 1), min_humans=0)
-    elif args.humans is not None:
-        hum = dataclasses.replace(hum, fixed_count=args.humans, max_humans=max(args.humans, 1), min_humans=0)
-    if getattr(args, "humans_react", False):
-        hum = dataclasses.replace(hum, react_to_robot=True)
-    model = getattr(args, "humans_model", None)
-    if model is not None:
-        if model not in HUMAN_MODELS:
-            raise ValueError(f"--humans-model must be one of {list(HUMAN_MODELS)}; got {model!r}")
-        if HUMAN_MODELS[model]:
-            hum = dataclasses.replace(hum, avoidance=HUMAN_MODELS[model])
-    cfg = dataclasses.replace(cfg, humans=hum, humans_in_view_only=getattr(args, "humans_in_view", False))
-    observe = getattr(args, "observe", None)
-    if observe is not None:
-        from envs.config import OBSERVE
 
-        if observe not in OBSERVE:
-            raise ValueError(f"--observe must be one of {list(OBSERVE)}; got {observe!r}")
-        cfg = dataclasses.replace(cfg, observe=observe)
-    try:
-        cfg = apply_overrides(cfg, getattr(args, "env", None))
-    except ValueError as e:
-        raise ValueError(f"--env: {e}") from None
-    if heights is not None and cfg.scene.scenario == "ethucy":
-        raise ValueError("--map cannot be combined with --scenario ethucy:DIR (the area comes from the tracks)")
-    env = SocialNavEnv(cfg, heights=heights)
-    if heights is not None:
+def parse_params(values, methods) -> dict:
+    """``--params`` values (``DIR`` for every PPO method listed, or ``METHOD=DIR``) -> {method: DIR}."""
+    out = {}
+    for v in values or []:
+        name, sep, path = v.partition("=")
+        targets = [name] if sep else [m for m in methods if m in PPO_METHODS]
+        if not sep:
+            path = v
+        if sep and name not in PPO_METHODS:
+            raise ValueError(f"--params METHOD=DIR: METHOD must be one of {list(PPO_METHODS)}; got {name!r}")
+        if not targets:
+            raise ValueError(f"--params {v!r}: no PPO method ({', '.join(PPO_METHODS)}) in --methods")
+        for t in targets:
+            out[t] = path
+    return out
+
+
+def set_values(items) -> dict:
+    """``--set NAME=VALUE`` strings -> {name: value}: true/false as booleans, numbers as numbers,
+    anything else as text (each method checks its own fields' kinds)."""
+    out = {}
+    for it in items or []:
+        k, v = split_assignment(it, "--set")
+        if v.lower() in ("true", "false"):
+            out[k] = v.lower() == "true"
+            continue
         try:
-            policy_config(env)  # the policy's map must hold the scene
-        except ValueError as e:
-            raise ValueError(f"--map: {e}") from None
-        check_map_has_episodes(env)
-    return env
+            f = float(v)
+            out[k] = int(f) if f.is_integer() and "." not in v and "e" not in v.lower() else f
+        except ValueError:
+            out[k] = v
+    return out
 
 
-def check_map_has_episodes(env):
-    """Refuse a fixed map on which no start/goal pair can be drawn (one line naming --map)."""
-    import jax
+def method_specs(names, set_items=(), params=None, extra=None) -> tuple:
+    """``MethodSpec`` of each of ``names`` with the ``--set`` values each takes: a value reaches
+    every listed method that has a setting of that name (a SocialNav-Map variant: a ``Hyper``
+    field; an own method: a parameter of its factory); one that no listed method takes is
+    refused in one line. ``extra``: {name: settings} that a command adds (a sweep's axes)."""
+    given = set_values(set_items)
+    params = params or {}
+    resolved = [resolve(n, None, params.get(n)) for n in names]
+    for k in given:
+        if not any(m.takes(k) for m in resolved):
 
-    from envs.episode import sample_episode
+            raise ValueError(f"--set {k}: no method in --methods ({', '.join(names)}) takes it"
+                             + ("" if k in HYPER_FIELDS else f"; SocialNav-Map's settings: {sorted(HYPER_FIELDS)}"))
+    out = []
+    for n, m in zip(names, resolved):
+        settings = {k: v for k, v in given.items() if m.takes(k)}
+        settings.update((extra or {}).get(n, {}))
+        resolve(n, settings, params.get(n))  # a setting the method's own switch sets fails here, by name
+        out.append(MethodSpec(n, settings, params.get(n)))
+    return tuple(out)
 
-    ep = jax.jit(lambda k: sample_episode(k, env.fixed_heights, env.cfg, env.res))(jax.random.PRNGKey(0))
-    if not bool(ep.ok):
-        raise ValueError("--map: no reachable start/goal pair with the robot's footprint clear "
-                         f"at geodesic distance in [{env.cfg.scene.geodesic_min_m}, "
-                         f"{env.cfg.scene.geodesic_max_m}] m")
+
+def split_methods(text: str) -> list:
+    """``--methods`` text -> names (comma-separated; an own method's ``package.module:factory``
+    is one name)."""
+    names = [m.strip() for m in (text or "").split(",") if m.strip()]
+    if not names:
+        raise ValueError(f"--methods must list method names; got {text!r}")
+    return names
 
 
-def check_common(args, methods):
-    """Validate the run-size flags (one line naming the flag)."""
-    if not 1 <= args.episodes <= 1_000_000:
-        raise ValueError(f"--episodes must be in [1, 1000000]; got {args.episodes}")
-    if not 1 <= args.seeds <= 100:
-        raise ValueError(f"--seeds must be in [1, 100]; got {args.seeds}")
-    if not 1 <= args.batch <= 4096:
-        raise ValueError(f"--batch must be in [1, 4096]; got {args.batch}")
-    pool = getattr(args, "pool", None)
-    if pool is not None and pool not in ("serial", "lockstep"):
-        raise ValueError(f"--pool must be serial or lockstep; got {pool!r}")
-    if getattr(args, "paired_with", None) and args.paired_with not in methods:
-        raise ValueError(f"--paired-with must be one of --methods {methods}; got {args.paired_with!r}")
+def run_of(args, names, command: str, out=None, paired_with=None, extra=None):
+    """The ``experiments.run.Run`` the shared flags of ``args`` describe for ``names``."""
+    params = parse_params(getattr(args, "params", None), names)
+    return Run(env=env_spec(args), methods=method_specs(names, getattr(args, "set", None), params, extra),
+               episodes=args.episodes, seeds=tuple(args.seed + k for k in range(_seed_count(args.seeds))),
+               batch=args.batch, pool=getattr(args, "pool", None), out=str(out if out is not None else args.out),
+               paired_with=paired_with if paired_with is not None else getattr(args, "paired_with", None),
+               save_episodes=bool(getattr(args, "save_episodes", False)), command=command)
+
+
+def _seed_count(n: int) -> int:
+    check_range("--seeds", n, 1, 100)
+    return n
 
 
 def add_common(p):
@@ -137,7 +140,7 @@ def add_common(p):
                         "fov (in view, in range, unoccluded) or noisy (a detector and tracker over fov: noise, "
                         "missed detections, tracks that end; --env obs_noise.FIELD=VALUE)")
     p.add_argument("--humans-in-view", action="store_true",
-                   help="observe only humans in the camera's view, in range and unoccluded (default: all, as the paper)")
+                   help="the same as --observe fov: only humans in the camera's view, in range and unoccluded")
     p.add_argument("--batch", type=int, default=32, help="episodes in flight at once (a finished one hands its slot to the next)")
     p.add_argument("--pool", default=None,
                    help="episode pool: serial (slots one after another: the fast layout on CPU) or lockstep "
@@ -148,19 +151,5 @@ def add_common(p):
                         "--env robot.body_length_m=1.1 --env geodesic_metrics=true --env astar_tolerance_deg=15 "
                         "(docs: the benchmark's departures)")
     p.add_argument("--set", action="append", default=[], metavar="NAME=VALUE",
-                   help="SocialNav-Map hyperparameter, e.g. --set r_human=0.3 --set alpha=0.7")
-
-
-def pool_of(args) -> str:
-    """The episode pool a run uses: --pool, else the backend's default."""
-    from envs.rollout import default_pool
-
-    return getattr(args, "pool", None) or default_pool()
-
-
-def pool_suffix(args) -> str:
-    """What a lockstep run adds to its points' fingerprint: its results can differ from the serial
-    pool's in the last bits (vectorised cos/sin) and between backends, so their points never mix."""
-    import jax
-
-    return "" if pool_of(args) == "serial" else f"L{jax.default_backend()}"
+                   help="a setting of every listed method that has it, exact (SocialNav-Map's hyperparameters, an "
+                        "own method's factory parameters), e.g. --set r_human=0.3 --set alpha=0.7")

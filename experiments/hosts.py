@@ -13,8 +13,19 @@ from __future__ import annotations
 import os
 import sys
 
+from sncore.fields import check_range
+
 # commands that split their work over processes; the others run in one process
 MULTI_PROCESS_COMMANDS = ("evaluate", "ablation", "sweep")
+
+
+def use_both_cores():
+    """One XLA host device per core (at most 8), so that batched work is sharded across them
+    (about 1.8x on 2 cores). Must run before jax is imported."""
+    flag = "--xla_force_host_platform_device_count"
+    if flag not in os.environ.get("XLA_FLAGS", ""):
+        n = max(1, min(os.cpu_count() or 1, 8))
+        os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + f" {flag}={n}").strip()
 
 
 def add_flags(p):
@@ -45,8 +56,7 @@ def check_flags(args):
     host, _, port = args.coordinator.rpartition(":")
     if not host or not port.isdigit() or not 1 <= int(port) <= 65535:
         raise ValueError(f"--coordinator must be HOST:PORT with PORT in [1, 65535]; got {args.coordinator!r}")
-    if not 1 <= args.num_processes <= 4096:
-        raise ValueError(f"--num-processes must be in [1, 4096]; got {args.num_processes}")
+    check_range("--num-processes", args.num_processes, 1, 4096)
     if not 0 <= args.process_id < args.num_processes:
         raise ValueError(f"--process-id must be in [0, {args.num_processes - 1}]; got {args.process_id}")
     return {"coordinator_address": args.coordinator, "num_processes": args.num_processes,

@@ -11,10 +11,21 @@ run, is the lead's alone.
 
 from __future__ import annotations
 
+import hashlib
+import json
+import pathlib
+import sys
+
 import jax.numpy as jnp
 import numpy as np
 
 from envs.policy import Policy, static_fn
+from envs.rollout import run_episodes
+from experiments.files import write_json
+from experiments.methods import resolve
+from experiments.points import code_stamp, episode_keys, fingerprint, stamp_changes
+from experiments.progress import Progress
+from experiments.stats import summarise
 
 __all__ = ["differing_steps", "measure", "shadowed"]
 
@@ -53,8 +64,6 @@ def differing_steps(out: dict, n: int) -> list[dict]:
     """Per shadow, from a ``run_episodes`` result of a ``shadowed`` policy: the share of all steps
     (pooled over episodes) whose action differed, and the episodes' mean share with a 95% normal
     interval."""
-    from experiments.stats import summarise
-
     steps = np.asarray(out["steps"], np.float64)
     res = []
     for i in range(n):
@@ -65,35 +74,31 @@ def differing_steps(out: dict, n: int) -> list[dict]:
     return res
 
 
-def measure(env, full: str, variants: list[str], episodes: int, seed: int, batch: int, hyper=None,
-            folder=None, fingerprint: str = "") -> dict:
+def measure(env, full: str, variants: list[str], episodes: int, seed: int, batch: int, settings=None,
+            folder=None) -> dict:
     """{variant: differing_steps entry} for ``variants`` shadowing ``full`` on episodes 0..E-1 of
-    ``seed`` (the keys ``snmap evaluate`` uses). With ``folder`` the result is written there as
-    ``mechanism_<full>-seed<s>-<fingerprint>.json`` (atomically) and read back on a rerun."""
-    import hashlib
-    import json
-    import pathlib
+    ``seed`` (the keys ``snmap evaluate`` uses), every method with the user's ``settings``. With
+    ``folder`` the result is written there as ``mechanism_<full>-seed<s>-<fingerprint>-<digest>.json``
+    (atomically, with the code that computed it) and read back on a rerun by the same code."""
 
-    from envs.rollout import run_episodes
-    from experiments.files import write_json
-    from experiments.methods import method_registry
-    from experiments.points import episode_keys, method_digest
-    from experiments.progress import Progress
 
+    methods = [resolve(m, settings) for m in [full, *variants]]
+    code = code_stamp(methods[0].code())
     path = None
     if folder is not None:
-        digest = "".join(method_digest(env, m, hyper) for m in [full, *variants])
-        tag = hashlib.sha256(digest.encode()).hexdigest()[:8]
-        path = pathlib.Path(folder) / f"mechanism_{full.replace('/', '_')}-seed{seed}-{fingerprint}-{tag}.json"
+        tag = hashlib.sha256("".join(m.digest(env) for m in methods).encode()).hexdigest()[:8]
+        path = pathlib.Path(folder) / f"mechanism_{full.replace('/', '_')}-seed{seed}-{fingerprint(env, episodes)}-{tag}.json"
         if path.exists():
             doc = json.loads(path.read_text())
-            if doc.get("episodes") == episodes:
+            changed = stamp_changes(doc.get("code"), code)
+            if doc.get("episodes") == episodes and not changed:
                 return doc["variants"]
-    reg = method_registry()
-    pol = shadowed(reg[full](env, hyper), [reg[v](env, hyper) for v in variants])
+            if changed:
+                print(f"{path} was computed by other code ({changed}); it will be recomputed", file=sys.stderr)
+    pol = shadowed(methods[0].build(env), [m.build(env) for m in methods[1:]])
     with Progress(episodes, f"mechanism {full} seed {seed}") as bar:
         out = run_episodes(env, pol, episode_keys(seed, episodes), slots=batch, on_progress=bar.set)
     res = dict(zip(variants, differing_steps(out, len(variants))))
     if path is not None:
-        write_json(path, {"full": full, "seed": seed, "episodes": episodes, "variants": res})
+        write_json(path, {"full": full, "seed": seed, "episodes": episodes, "variants": res, "code": code})
     return res

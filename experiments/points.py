@@ -4,8 +4,12 @@ Episode ``i`` of a run with ``seed`` is a pure function of ``fold_in(PRNGKey(see
 (method, seed) is written as a *point* (``OUT/points/<method>-seed<s>-<fingerprint>.npz``) the moment
 it lands; a rerun with the same arguments loads it instead of running it again. The fingerprint is
 a digest of everything that decides the per-episode results (the environment's configuration and
-map, the episode count, the user's SocialNav-Map settings; each method adds its own digest,
-``method_digest``), not the batch size: results do not depend on it.
+map, the episode count; each method adds the digest of its settings,
+``experiments.methods.Method.digest``), not the batch size: results do not depend on it.
+
+A point also records the code that computed it (``code_stamp``: the simulator's and the method's
+numerics versions, or an own method's source digest, and the backend) and the run that made it.
+A point whose code differs from today's is never loaded: it is named on stderr and recomputed.
 """
 
 from __future__ import annotations
@@ -19,11 +23,12 @@ import zipfile
 
 import numpy as np
 
+from envs.config import NoisyObsConfig
 from experiments.files import write_npz
 from experiments.stats import EXTRA, METRICS
 
-__all__ = ["episode_keys", "fingerprint", "hyper_json", "load_point", "method_digest", "params_digest", "point_path",
-           "save_point"]
+__all__ = ["code_stamp", "drop_inert_hyper", "episode_keys", "fingerprint", "hyper_json", "load_point", "point_path",
+           "read_point", "save_point", "stamp_changes"]
 
 
 def episode_keys(seed: int, episodes: int):
@@ -68,89 +73,88 @@ def drop_inert_hyper(hp: dict, keep=()) -> dict:
     return hp
 
 
-def fingerprint(env, episodes: int, hyper=None) -> str:
-    """12 hex digits of what decides an evaluation's per-episode results apart from the method (see
-    the module): the environment, the episode count and the user's settings (``hyper``'s fields
-    that differ from ``Hyper()``'s; the method's own values are in ``method_digest``)."""
-    from sncore.config import Hyper
+# Simulator fields removed since points were committed, with the value every committed point had:
+# put back into the digest so that those points keep their names (field, that value).
+REMOVED_AT = [("humans_in_view_only", False)]
 
+
+def fingerprint(env, episodes: int) -> str:
+    """12 hex digits of what decides an evaluation's per-episode results apart from the method (see
+    the module): the environment's configuration and map, and the episode count."""
     h = hashlib.sha256()
     cfg = dataclasses.asdict(env.cfg)
-    from envs.config import NoisyObsConfig
-
     defaults = {"default": dataclasses.asdict(NoisyObsConfig())}
     for group, name, off in ADDED_AT_DEFAULT:  # so that committed points keep their names
         d = cfg if group is None else cfg[group]
         if d.get(name, off) == defaults.get(off, off):
             d.pop(name, None)
+    for name, value in REMOVED_AT:
+        cfg[name] = value
     h.update(json.dumps(cfg, sort_keys=True, default=str).encode())
     if env.fixed_heights is not None:
         h.update(np.asarray(env.fixed_heights).tobytes())
     h.update(str(episodes).encode())
-    if hyper is not None:
-        dflt, mine = hyper_json(Hyper()), hyper_json(hyper)
-        over = {k: v for k, v in mine.items() if v != dflt[k]}
-        if over:  # (nothing is added without settings)
-            h.update(json.dumps(over, sort_keys=True, default=str).encode())
     return h.hexdigest()[:12]
-
-
-def params_digest(name: str, params) -> str:
-    """For a PPO method, ``-`` and 8 hex digits of the bytes of the params it will load (given in
-    ``params`` {method: folder} or shipped); "" for every other method."""
-    from envs.baselines.ppo import default_path
-    from experiments.methods import PPO_METHODS
-
-    if name not in PPO_METHODS:
-        return ""
-    path = (params or {}).get(name) or default_path(name == "ppo_proximity")
-    h = hashlib.sha256()
-    for f in ("config.json", "params.npz"):
-        h.update(pathlib.Path(path, f).read_bytes())
-    return "-" + h.hexdigest()[:8]
-
-
-def method_digest(env, name: str, hyper, params=None) -> str:
-    """What a method's point adds to the run's fingerprint: for a SocialNav-Map variant, ``-`` and
-    8 hex digits of the Hyper and PolicyConfig it resolves to (so a point is never read for a
-    method whose definition or defaults changed since it was written); for a PPO method its
-    params' digest; "" for the other baselines (their settings are the env's)."""
-    from experiments.methods import METHODS, method_hyper, policy_config
-
-    if METHODS.get(name) != "socialnav_map":
-        return params_digest(name, params)
-    doc = {"hyper": hyper_json(method_hyper(name, hyper)),
-           "shapes": dataclasses.asdict(policy_config(env, name))}
-    safety_on = doc["hyper"]["safety"]
-    drop_inert_hyper(doc["hyper"])  # fields added later: no effect at these values
-    if not safety_on:
-        doc["shapes"].pop("robot_forward_m", None)
-    return "-" + hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:8]
 
 
 def point_path(folder, method: str, seed: int, fp: str) -> pathlib.Path:
     """Where (method, seed) of a run with fingerprint ``fp`` lands in ``folder``."""
-    return pathlib.Path(folder) / f"{method.replace('/', '_')}-seed{seed}-{fp}.npz"
+    return pathlib.Path(folder) / f"{method.replace('/', '_').replace(':', '_')}-seed{seed}-{fp}.npz"
 
 
-def save_point(path, out: dict) -> None:
+def code_stamp(method_code: dict) -> dict:
+    """The code a point is computed by: ``method_code`` (``experiments.methods.Method.code``:
+    numerics versions or a source digest) and the JAX backend (another backend's compiler is
+    another code path)."""
+    import jax
+
+    return {**method_code, "backend": jax.default_backend()}
+
+
+def stamp_changes(old: dict | None, new: dict) -> str:
+    """What differs between a point's code stamp and today's, in words ("" when nothing)."""
+    if old is None:
+        return "no code stamp (written before points recorded their code)"
+    keys = [k for k in list(new) + [k for k in old if k not in new] if k != "verified"]
+    diff = [f"{k} {old.get(k, '(none)')} -> {new.get(k, '(none)')}" for k in keys if old.get(k) != new.get(k)]
+    return ", ".join(diff)
+
+
+def save_point(path, out: dict, code: dict, record: dict | None = None) -> None:
     """Write a finished (method, seed): its per-episode metrics and the episodes' ``ok`` and
-    ``redraws`` (a ``run_episodes`` result)."""
+    ``redraws`` (a ``run_episodes`` result), the ``code`` stamp that computed it and the
+    ``record`` of the run that made it (environment, method, seed, episodes), as JSON."""
     write_npz(path, **{f"m_{k}": np.asarray(v) for k, v in out["metrics"].items()},
-              **{f"r_{k}": np.asarray(out[k]) for k in ("ok", "redraws")})
+              **{f"r_{k}": np.asarray(out[k]) for k in ("ok", "redraws")},
+              c_code=np.str_(json.dumps(code, sort_keys=True)),
+              **({"c_run": np.str_(json.dumps(record, sort_keys=True))} if record is not None else {}))
 
 
-def load_point(path, episodes: int):
-    """A point written by ``save_point``, or None when the file does not load (truncated by a
-    kill, another layout or episode count): it is named on stderr and recomputed."""
+def read_point(path):
+    """(result, code stamp or None, run record or None) of a point file; raises on a file that
+    does not load."""
+    with np.load(path) as z:
+        out = {"metrics": {k[2:]: z[k] for k in z.files if k.startswith("m_")},
+               **{k[2:]: z[k] for k in z.files if k.startswith("r_")}}
+        code = json.loads(str(z["c_code"])) if "c_code" in z.files else None
+        record = json.loads(str(z["c_run"])) if "c_run" in z.files else None
+    return out, code, record
+
+
+def load_point(path, episodes: int, code: dict):
+    """A point written by ``save_point`` if it holds ``episodes`` episodes of every metric and was
+    computed by the code ``code`` stamps; else None, with one line on stderr naming the file and
+    why (truncated by a kill, another layout, other code): it is recomputed."""
     try:
-        with np.load(path) as z:
-            out = {"metrics": {k[2:]: z[k] for k in z.files if k.startswith("m_")},
-                   **{k[2:]: z[k] for k in z.files if k.startswith("r_")}}
+        out, stamp, _ = read_point(path)
         if not set(METRICS + EXTRA) <= set(out["metrics"]) or {"ok", "redraws"} - set(out) \
                 or any(len(v) != episodes for v in out["metrics"].values()):
             raise ValueError(f"not {episodes} episodes of every metric")
-        return out
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
         print(f"{path} does not load ({e.__class__.__name__}: {e}); it will be recomputed", file=sys.stderr)
         return None
+    changed = stamp_changes(stamp, code)
+    if changed:
+        print(f"{path} was computed by other code ({changed}); it will be recomputed", file=sys.stderr)
+        return None
+    return out

@@ -20,6 +20,7 @@ import numpy as np
 
 from envs import ethucy
 from envs.config import preset
+from sncore.fields import check_range
 
 HUMAN_STEP_M = preset("socialnav_map").humans.step_m  # the default preset's human step (m per simulator step)
 SIM_STEP_S = ethucy.sim_step_s(HUMAN_STEP_M)  # at ethucy.NOMINAL_WALK_MPS
@@ -277,12 +278,9 @@ def add_parser(sub):
 
 
 def run(args):
-    if not 2 <= args.obs <= 50:
-        raise ValueError(f"--obs must be in [2, 50]; got {args.obs}")
-    if not 1 <= args.pred <= 100:
-        raise ValueError(f"--pred must be in [1, 100]; got {args.pred}")
-    if not 1 <= args.fit_steps <= 100_000:
-        raise ValueError(f"--fit-steps must be in [1, 100000]; got {args.fit_steps}")
+    check_range("--obs", args.obs, 2, 50)
+    check_range("--pred", args.pred, 1, 100)
+    check_range("--fit-steps", args.fit_steps, 1, 100_000)
     from experiments.files import write_json
     from experiments.progress import Progress
 

@@ -24,7 +24,7 @@ class Progress:
         if not is_main():  # in a run of several processes, process 0 shows the (global) progress
             return self
 
-        self._bar = tqdm(total=self.total, desc=self.label, file=self.stream, unit=self.unit, unit_scale=self.unit != "ep", dynamic_ncols=True,
+        self._bar = tqdm(total=self.total, desc=self.label, file=self.stream, unit=self.unit, unit_scale=self.unit not in ("ep", "point"), dynamic_ncols=True,
                          mininterval=0.2)
         return self
 

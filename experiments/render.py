@@ -14,19 +14,23 @@ import io
 import pathlib
 import shutil
 
+import jax
 import numpy as np
 
+from envs.metrics import episode_metrics
+from envs.rollout import reset_with_redraws
+from experiments.files import write_bytes, write_with
+from experiments.flags import env_spec, method_specs, parse_params
+from experiments.methods import resolve
+from sncore.eikonal import reachable
+from sncore.fields import check_range
 
-def record_episode(env, method: str, key, hyper=None, params=None):
-    """Step one episode in Python (jitted stages) and keep what the frames need: the true scene
-    every step, and the method's drawable internals when its policy has ``explain``
-    (``envs.policy.DRAWABLES``)."""
-    import jax
 
-    from envs.rollout import reset_with_redraws
-    from experiments.methods import method_registry
-
-    pol = method_registry(params)[method](env, hyper)
+def record_episode(env, method: str, key, settings=None, params=None):
+    """Step one episode of ``method`` (a ``--methods`` name) with the user's exact ``settings`` in
+    Python (jitted stages) and keep what the frames need: the true scene every step, and the
+    method's drawable internals when its policy has ``explain`` (``envs.policy.DRAWABLES``)."""
+    pol = resolve(method, settings, params).build(env)
     st, _ = jax.jit(lambda k: reset_with_redraws(env, k))(key)
     step = jax.jit(env.step)
     frames = []
@@ -56,8 +60,6 @@ def record_episode(env, method: str, key, hyper=None, params=None):
         frames.append(fr)
         st = step(st, a)
     sim = st.pipeline_state
-    from envs.metrics import episode_metrics
-
     m = episode_metrics(env.success(sim), sim.collided, sim.ep.geodesic_m, sim.path_m, sim.t, sim.psc_steps,
                         np.any(np.asarray(sim.ep.human_valid)), sim.min_human_m, sim.bumps)
     metrics = {k: float(v) for k, v in m.items()}
@@ -72,8 +74,6 @@ def draw_frame(rec, i: int, final: bool = False):
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-
-    from sncore.eikonal import reachable
 
     fr = rec["frames"][i]
     res = rec["res"]
@@ -147,8 +147,6 @@ def write_movie(rec, path, fps: int = 8, every: int = 1):
     """GIF (Pillow) or MP4 (ffmpeg, when installed) with a last frame holding the metrics."""
     from PIL import Image
 
-    from experiments.files import write_bytes, write_with
-
     path = pathlib.Path(path)
     n = len(rec["frames"])
     idx = list(range(0, n - 1, every)) + [n - 1]
@@ -181,24 +179,15 @@ def write_movie(rec, path, fps: int = 8, every: int = 1):
 
 
 def run(args) -> int:
-    import jax
-
-    from experiments.flags import build_env
-    from experiments.methods import method_registry, parse_params
-    from sncore.config import PolicyConfig, parse_set
-
-    if args.method not in method_registry():
-        raise ValueError(f"--method must be one of {sorted(method_registry())}; got {args.method!r}")
     if not 0 <= args.episode < 10**9:
         raise ValueError(f"--episode must be in [0, 1e9); got {args.episode}")
-    if not 1 <= args.every <= 100:
-        raise ValueError(f"--every must be in [1, 100]; got {args.every}")
+    check_range("--every", args.every, 1, 100)
     if pathlib.Path(args.out).suffix.lower() not in (".gif", ".mp4"):
         raise ValueError(f"--out must end in .gif or .mp4; got {args.out!r}")
-    hyper = parse_set(args.set).validate(PolicyConfig())
-    env = build_env(args)
+    (spec,) = method_specs([args.method], args.set, parse_params(args.params, [args.method]))
+    env = env_spec(args).build()
     key = jax.random.fold_in(jax.random.PRNGKey(args.seed), args.episode)  # as snmap evaluate
-    rec = record_episode(env, args.method, key, hyper, parse_params(args.params, [args.method]))
+    rec = record_episode(env, spec.name, key, spec.settings_dict, spec.params)
     pathlib.Path(args.out).parent.mkdir(parents=True, exist_ok=True)
     n = write_movie(rec, args.out, fps=args.fps, every=args.every)
     m = rec["metrics"]

@@ -1,9 +1,11 @@
 """``snmap sweep``: SocialNav-Map over an r_human x alpha grid, every point on the same episodes.
 
-Each point is written as it finishes (``DIR/sweep.csv`` rewritten atomically, its per-episode
-metrics in ``DIR/points/``), so a killed sweep rerun with the same arguments skips the finished
-points. ``DIR/sweep.json`` holds the run's configuration: a rerun whose configuration differs
-is refused, naming the field. Hyperparameters are traced: the grid compiles once.
+A sweep is one run of the run layer (``experiments.run``): each grid point is the method with
+the point's ``r_human`` and ``alpha`` (and the ``--set`` values), labelled ``r<r>_a<alpha>``. Each
+finished (point, seed) is written to ``DIR/points/`` as it lands and ``DIR/sweep.csv`` is
+rewritten (atomically) as each point completes, so a killed sweep rerun with the same arguments
+skips the finished points; the folder also holds what ``snmap evaluate`` writes (``run.json``,
+``results.json``, ``episodes.csv``, ...). Hyperparameters are traced: the grid compiles once.
 At the end: the Final Score as a heatmap and a 3-D surface (``final_heatmap.png``,
 ``final_surface.png``, best point marked, like the paper's Figure 4) and the best point's
 paired difference from the paper's choice (r_human 0.25 m, alpha 0.5) in ``best.json``.
@@ -12,16 +14,21 @@ paired difference from the paper's choice (r_human 0.25 m, alpha 0.5) in ``best.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import itertools
-import json
 import pathlib
-import zlib
+import re
+import sys
+import zipfile
 
 import numpy as np
 
-from experiments.progress import Progress
-from experiments.stats import METRICS
+from experiments.files import write_figure, write_json, write_text
+from experiments.flags import add_common, env_spec, set_values
+from experiments.hosts import is_main
+from experiments.results import load_results
+from experiments.run import MethodSpec, Run, evaluate_run, finished
+from experiments.stats import METRICS, paired, summarise
+from sncore.variants import ABLATED
 
 PAPER_POINT = (0.25, 0.5)
 
@@ -48,8 +55,6 @@ def _key(r, a):
 
 
 def _write_csv(path, rows):
-    from experiments.files import write_text
-
     cols = ["r_human", "alpha"] + [f"{k}{s}" for k in METRICS for s in ("", "_lo", "_hi")]
     lines = [",".join(cols)]
     for r in sorted(rows, key=lambda r: (r["r_human"], r["alpha"])):
@@ -57,15 +62,12 @@ def _write_csv(path, rows):
     write_text(path, "\n".join(lines) + "\n")
 
 
-def _read_rows(out: pathlib.Path):
-    """The finished points in ``out/points``: {key: arrays}. A run killed while writing leaves a
-    ``.tmp.npz`` behind (never a point); a file that does not load (truncated, another layout)
-    is named on stderr and recomputed."""
-    import sys
-    import zipfile
-
+def _read_legacy(out: pathlib.Path):
+    """The points of a sweep folder written before sweeps ran through the run layer
+    (``points/r<r>_a<a>.npz``, every seed's episodes in one file): {key: arrays}. A file that does
+    not load is named on stderr and left out."""
     rows = {}
-    for f in sorted((out / "points").glob("*.npz")):
+    for f in sorted((out / "points").glob("r*_a*.npz")):
         if f.name.endswith(".tmp.npz"):
             continue
         try:
@@ -74,7 +76,7 @@ def _read_rows(out: pathlib.Path):
             if not {"r_human", "alpha", *METRICS} <= set(d):
                 raise ValueError("missing arrays")
         except (OSError, ValueError, EOFError, zipfile.BadZipFile) as e:
-            print(f"sweep: {f} does not load ({e.__class__.__name__}: {e}); it will be recomputed", file=sys.stderr)
+            print(f"sweep: {f} does not load ({e.__class__.__name__}: {e}); left out", file=sys.stderr)
             continue
         rows[f.stem] = d
     return rows
@@ -82,9 +84,20 @@ def _read_rows(out: pathlib.Path):
 
 def read_points(out) -> dict:
     """A sweep folder's finished points as {(r_human, alpha): {metric: [E] per-episode values}}
-    (every point on the same episodes, in the same order)."""
+    (every point on the same episodes, in the same order): from its episodes.csv, or from the
+    point files of a folder written before sweeps wrote one."""
+    out = pathlib.Path(out)
+    if (out / "episodes.csv").exists():
+        rows, _ = load_results(out)
+        pts = {}
+        for label, eps in rows.items():
+            m = re.fullmatch(r"r([0-9.]+)_a([0-9.]+)", label)
+            if m:
+                keys = sorted(eps)
+                pts[(float(m.group(1)), float(m.group(2)))] = {k: np.array([eps[e][k] for e in keys]) for k in METRICS}
+        return pts
     return {(float(d["r_human"]), float(d["alpha"])): {k: np.asarray(d[k]) for k in METRICS}
-            for d in _read_rows(pathlib.Path(out)).values()}
+            for d in _read_legacy(out).values()}
 
 
 def alpha_effect(points, lo: float = 0.0, hi: float = 1.0, metric: str = "Final", seed_of=None) -> list:
@@ -94,8 +107,6 @@ def alpha_effect(points, lo: float = 0.0, hi: float = 1.0, metric: str = "Final"
     (max - min over its alphas) and the number of episodes whose value differs anywhere along the
     row (0: the row is one run). Values as stored (Final a fraction). ``seed_of``: [E] seed of
     each episode (default: one seed)."""
-    from experiments.stats import paired
-
     out = []
     for r in sorted({r for r, _ in points}):
         row = {a: points[(r, a)][metric] for (rr, a) in points if rr == r}
@@ -111,8 +122,6 @@ def alpha_effect(points, lo: float = 0.0, hi: float = 1.0, metric: str = "Final"
 
 
 def _row(r, a, per, seed_of):
-    from experiments.stats import summarise
-
     row = {"r_human": r, "alpha": a}
     for k in METRICS:
         s = summarise(per[k], seed_of)
@@ -211,99 +220,48 @@ def _extent(rs, als):
 
 
 def _save(fig, path):
-    from experiments.files import write_figure
-
     write_figure(fig, path)
 
 
 def run(args) -> int:
-    from envs.rollout import run_episodes
-    from experiments.files import OutLock, write_json, write_npz
-    from experiments.flags import build_env, check_common, pool_of, pool_suffix
-    from experiments.methods import method_registry
-    from experiments.points import drop_inert_hyper, episode_keys
-    from experiments.hosts import agree, is_main
-    from experiments.stats import paired
-    from experiments.ablation import FULL_METHODS
-    from sncore.config import PolicyConfig, parse_set, parse_set_values
-
     rs = parse_range(args.r_human, "--r-human", 0.0, 0.5)
     als = parse_range(args.alpha, "--alpha", 0.0, 1.0)
-    check_common(args, [])
-    if args.method not in FULL_METHODS:
-        raise ValueError(f"--method must be one of {list(FULL_METHODS)}; got {args.method!r}")
-    base = parse_set(args.set)
-    sets = parse_set_values(args.set)
-    if any(k in ("r_human", "alpha") for k in (s.split("=", 1)[0].strip() for s in args.set)):
+    if args.method not in ABLATED:
+        raise ValueError(f"--method must be one of {list(ABLATED)}; got {args.method!r}")
+    sets = set_values(args.set)
+    if {"r_human", "alpha"} & set(sets):
         raise ValueError("--set must not name r_human or alpha: they are the sweep's axes")
-    base.validate(PolicyConfig())
-    env = build_env(args)
-    out = pathlib.Path(args.out)
-    (out / "points").mkdir(parents=True, exist_ok=True)
-    OutLock.take(out)
-    seeds = [args.seed + k for k in range(args.seeds)]
-    from experiments.methods import method_hyper
-
-    config = {"preset": args.preset, "scenario": args.scenario, "map": args.map, "episodes": args.episodes,
-              "seeds": seeds, "humans": args.humans, "humans_react": bool(args.humans_react),
-              "humans_in_view": bool(args.humans_in_view),
-              "hyperparameters": {k: (v.item() if hasattr(v, "item") else v)
-                                  for k, v in dataclasses.asdict(method_hyper(args.method, sets)).items()
-                                  if k not in ("r_human", "alpha")}}
-    if args.method != "socialnav_map":  # (absent for the default, as in sweeps written before the flag)
-        config["method"] = args.method
-    if args.env:
-        config["env"] = list(args.env)
-    if pool_suffix(args):  # (absent for the serial pool, as in sweeps written before the flag)
-        config["pool"] = pool_suffix(args)
-    cfg_path = out / "sweep.json"
-    if cfg_path.exists():
-        old = json.loads(cfg_path.read_text())
-        for c in (old, config):  # fields added with the safety layer: no effect while it is off
-            drop_inert_hyper(c.get("hyperparameters") or {}, keep=("safety",))
-        for k in sorted(set(old) | set(config)):
-            if old.get(k) != config.get(k):
-                raise ValueError(f"{out} holds a sweep with a different {k} ({old.get(k)!r}, now {config.get(k)!r}); "
-                                 "use another --out or the same arguments")
-    write_json(cfg_path, config)
-
     points = list(itertools.product(rs, als))
     if PAPER_POINT not in points:
         points.append(PAPER_POINT)  # needed for the paired difference of the best point
-    done = _read_rows(out)
-    todo = [p for p in points if _key(*p) not in done]
-    agree(zlib.crc32(" ".join(_key(*p) for p in todo).encode()), "finished points (points/*.npz)")
-    keys = [episode_keys(s, args.episodes) for s in seeds]
+    specs = [MethodSpec(args.method, {**sets, "r_human": r, "alpha": a}, label=_key(r, a)) for r, a in points]
+    r = Run(env=env_spec(args), methods=specs, episodes=args.episodes,
+            seeds=tuple(args.seed + k for k in range(args.seeds)), batch=args.batch, pool=args.pool, out=args.out,
+            command="sweep")
+    out = pathlib.Path(args.out)
+    seeds = list(r.seeds)
     seed_of = np.repeat(seeds, args.episodes)
-    factory = method_registry()[args.method]
-    grid = set(itertools.product(rs, als))
+    grid = {_key(*p): p for p in itertools.product(rs, als)}
+    before = finished(r)
+    done = sum(set(before.get(s.label, {})) == set(seeds) for s in specs)
+    print(f"sweep: {done} of {len(points)} points already in {out}, {len(points) - done} to run")
+    landed: dict = {}
+    rows = {}
 
-    def grid_rows():  # the finished points of the grid (the paper's point may lie off it)
-        return [_row(float(d["r_human"]), float(d["alpha"]), d, seed_of) for d in done.values()
-                if (float(d["r_human"]), float(d["alpha"])) in grid]
+    def on_point(label, seed, res):  # each point's row as soon as all its seeds are in
+        landed.setdefault(label, {})[seed] = res["metrics"]
+        if label in grid and set(landed[label]) == set(seeds):
+            per = {k: np.concatenate([landed[label][s][k] for s in seeds]) for k in METRICS}
+            rows[label] = _row(*grid[label], per, seed_of)
+            if is_main():
+                _write_csv(out / "sweep.csv", rows.values())
 
-    if todo:
-        print(f"sweep: {len(points) - len(todo)} of {len(points)} points already in {out}, {len(todo)} to run")
-    with Progress(len(todo) * len(seeds) * args.episodes, "sweep") as bar:
-        for i, (r, a) in enumerate(todo):
-            pol = factory(env, {**sets, "r_human": r, "alpha": a})  # exact: over the method's own values
-            per = []
-            for j, k in enumerate(keys):
-                first = (i * len(seeds) + j) * args.episodes
-                o = run_episodes(env, pol, k, slots=args.batch, on_progress=lambda n, f=first: bar.set(f + n),
-                                 pool=pool_of(args))
-                per.append(o["metrics"])
-            per = {m: np.concatenate([p[m] for p in per]) for m in METRICS}
-            write_npz(out / "points" / (_key(r, a) + ".npz"), r_human=r, alpha=a, **per)
-            done[_key(r, a)] = {"r_human": np.float64(r), "alpha": np.float64(a), **per}
-            _write_csv(out / "sweep.csv", grid_rows())
-    rows = grid_rows()
+    res = evaluate_run(r, progress="total", on_point=on_point, verbose=False)
+    rows = [rows[k] for k in grid]
     _write_csv(out / "sweep.csv", rows)
-    best_row = max(rows, key=lambda r: r["Final"])
+    best_row = max(rows, key=lambda row: row["Final"])
     best = (best_row["r_human"], best_row["alpha"])
-    ref = done[_key(*PAPER_POINT)]
-    bd = done[_key(*best)]
-    diff = {k: paired(bd[k], ref[k], seed_of) for k in METRICS}
+    diff = {k: paired(res.per[_key(*best)][k], res.per[_key(*PAPER_POINT)][k], seed_of) for k in METRICS}
     write_json(out / "best.json", {"best": {"r_human": best[0], "alpha": best[1]},
                                     "best_metrics": best_row, "paper_point": list(PAPER_POINT),
                                     "paired_difference_from_paper_point": diff})
@@ -316,8 +274,6 @@ def run(args) -> int:
 
 
 def add_parser(sub):
-    from experiments.flags import add_common
-
     p = sub.add_parser("sweep", help="SocialNav-Map over an r_human x alpha grid (resumable)",
                        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
     p.add_argument("--r-human", default="0.10:0.50:0.05", help="start:stop:step or comma list (m)")

@@ -17,6 +17,7 @@ import time
 
 from experiments.files import write_figure, write_json, write_npz, write_text
 from experiments.progress import Progress
+from sncore.fields import check_range
 
 __all__ = ["TRAIN_DEFAULTS", "train"]
 
@@ -130,10 +131,8 @@ def run(args) -> int:
     from envs.baselines.ppo import PPOConfig
     from experiments.flags import build_env
 
-    if not 10_000 <= args.timesteps <= 10**9:
-        raise ValueError(f"--timesteps must be in [10000, 1000000000]; got {args.timesteps}")
-    if not 1 <= args.evals <= 1000:
-        raise ValueError(f"--evals must be in [1, 1000]; got {args.evals}")
+    check_range("--timesteps", args.timesteps, 10_000, 10**9)
+    check_range("--evals", args.evals, 1, 1000)
     if not 2 <= args.num_envs <= 4096 or args.num_envs % 2:
         raise ValueError(f"--num-envs must be even and in [2, 4096]; got {args.num_envs}")
     env = build_env(args)

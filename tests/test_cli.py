@@ -29,7 +29,14 @@ def test_bench_eikonal_writes_json(tmp_path, capsys):
     (["evaluate", "--episodes", "0"], "--episodes"),
     (["evaluate", "--humans", "-1"], "--humans"),
     (["evaluate", "--scenario", "castle"], "--scenario"),
-    (["evaluate", "--set", "alpha=3"], "alpha"),
+    (["evaluate", "--methods", "socialnav_map", "--set", "alpha=3"], "alpha must be in [0.0, 1.0]"),
+    (["evaluate", "--methods", "astar", "--set", "alpha=0.5"], "--set alpha: no method in --methods (astar) takes it"),
+    (["evaluate", "--methods", "socialnav_map/no_fusion", "--set", "fusion=true"],
+     "fusion: socialnav_map/no_fusion sets it itself"),
+    (["evaluate", "--methods", "no_such_package.policy:make"], "--methods no_such_package.policy:make: cannot import"),
+    (["evaluate", "--run", "/nonexistent/run.json"], "--run /nonexistent/run.json"),
+    (["evaluate", "--run", "/nonexistent/run.json", "--episodes", "3"], "--episodes cannot be given with it"),
+    (["evaluate", "--observe", "noisy", "--humans-in-view"], "--humans-in-view is --observe fov"),
     (["evaluate", "--map", "/nonexistent.png"], "--map"),
     (["evaluate", "--preset", "habitat"], "--preset"),
     (["evaluate", "--methods", "astar", "--paired-with", "orca"], "--paired-with"),
@@ -84,12 +91,15 @@ def test_evaluate_writes_results_and_is_deterministic(tmp_path, capsys):
         held.flush()
         assert main(common + ["--out", str(b)]) == 2
         assert "is being written by another snmap command (pid 12345)" in capsys.readouterr().err
-    # another configuration is another point: run, not loaded (a setting of the user's, even one
-    # A* does not read, enters the fingerprint; it needs no new program)
+    # the run file written with the folder runs the same run again (here into a new folder: the
+    # same numbers, computed afresh)
     capsys.readouterr()
-    assert main(common + ["--out", str(b), "--set", "r_human=0.3"]) == 0
+    assert main(["evaluate", "--run", str(b / "run.json"), "--out", str(tmp_path / "c")]) == 0
     assert "loaded from" not in capsys.readouterr().out
-    assert len(list((b / "points").glob("astar-seed3-*.npz"))) == 2
+    assert (tmp_path / "c" / "episodes.csv").read_text() == (a / "episodes.csv").read_text()
+    doc = json.loads((tmp_path / "c" / "results.json").read_text())
+    assert doc["run"]["out"] == str(tmp_path / "c") and doc["code"]["numerics"]["envs"] >= 1
+    assert doc["code"]["backend"] == "cpu" and doc["settings"]["astar"] == {"method": "astar"}
     m = ra["methods"]["astar"]
     import csv
 
@@ -138,14 +148,21 @@ def test_paired_difference_and_episode_csv(tmp_path):
         assert d["p"] == pytest.approx(math.erfc(abs(want / se) / math.sqrt(2)), abs=1e-3)
 
 
-def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, capsys):
+def test_sweep_writes_points_resumes_and_is_a_results_folder(tmp_path, capsys):
+    from experiments import sweep
+    from experiments.points import read_point
+
     out = tmp_path / "sw"
     argv = ["sweep", "--r-human", "0.25", "--alpha", "0.5,1.0", "--episodes", "3", "--batch", "4",
             "--preset", "fast_crowd", "--seed", "2", "--out", str(out)]
     assert main(argv) == 0
     rows = (out / "sweep.csv").read_text().strip().splitlines()
     assert rows[0].startswith("r_human,alpha,SR,SR_lo,SR_hi") and len(rows) == 3
-    kept, lost = out / "points" / "r0.2500_a0.5000.npz", out / "points" / "r0.2500_a1.0000.npz"
+    # a point per grid point and seed, each recording the settings it ran with
+    by_alpha = {read_point(f)[2]["method"]["settings"]["alpha"]: f for f in (out / "points").glob("socialnav_map-seed2-*.npz")}
+    assert set(by_alpha) == {0.5, 1.0}
+    assert {read_point(f)[2]["method"]["settings"]["r_human"] for f in by_alpha.values()} == {0.25}
+    kept, lost = by_alpha[0.5], by_alpha[1.0]
     stamp = kept.stat().st_mtime_ns
     final_before = [line.split(",")[14] for line in rows[1:]]
     lost.unlink()  # as if the sweep was killed while this point was in flight
@@ -155,11 +172,11 @@ def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, caps
     assert kept.stat().st_mtime_ns == stamp and lost.exists()  # only the missing point ran again
     rows2 = (out / "sweep.csv").read_text().strip().splitlines()
     assert [line.split(",")[14] for line in rows2[1:]] == final_before  # same episodes, same numbers
-    # killed between writing a point and renaming it: the .tmp.npz is never read as a point (it
-    # would add a row); a point file that does not load (truncated) is named and recomputed
+    # killed between writing a point and renaming it: the .tmp.npz is never read as a point; a
+    # point file that does not load (truncated) is named and recomputed
     data = lost.read_bytes()
     lost.unlink()
-    (out / "points" / "r0.2500_a1.0000.tmp.npz").write_bytes(data)
+    lost.with_name(lost.stem + ".tmp.npz").write_bytes(data)
     kept.write_bytes(kept.read_bytes()[:100])
     capsys.readouterr()
     assert main(argv) == 0
@@ -169,27 +186,14 @@ def test_sweep_writes_points_resumes_and_refuses_a_changed_config(tmp_path, caps
     assert rows3 == rows2
     best = json.loads((out / "best.json").read_text())
     assert best["paper_point"] == [0.25, 0.5] and (out / "final_heatmap.png").exists()
-    # a sweep.json written before the safety layer's fields existed still matches while it is off;
-    # a changed method field does not
-    cfg = json.loads((out / "sweep.json").read_text())
-    cfg["hyperparameters"].update(safe_m=1.0, safety_steps=6.0)
-    for k in ("safe_min_speed", "safe_window"):
-        cfg["hyperparameters"].pop(k, None)
-    (out / "sweep.json").write_text(json.dumps(cfg))
-    capsys.readouterr()
-    stamps = [f.stat().st_mtime_ns for f in (kept, lost)]
-    assert main(argv) == 0 and "best Final" in capsys.readouterr().out
-    assert [f.stat().st_mtime_ns for f in (kept, lost)] == stamps  # nothing ran again
-    cfg["hyperparameters"]["w_base"] = 0.2
-    (out / "sweep.json").write_text(json.dumps(cfg))
-    assert main(argv) == 2 and "different hyperparameters" in capsys.readouterr().err
-    cfg["hyperparameters"].update(w_base=0.1, safety=True)
-    (out / "sweep.json").write_text(json.dumps(cfg))
-    assert main(argv) == 2 and "different hyperparameters" in capsys.readouterr().err
-    cfg["hyperparameters"]["safety"] = False
-    (out / "sweep.json").write_text(json.dumps(cfg))
-    assert main(argv[:-4] + ["--seed", "3", "--out", str(out)]) == 2
-    assert "different seeds" in capsys.readouterr().err
+    # a results folder like any other: its points read back per grid point, the run file reruns it
+    pts = sweep.read_points(out)
+    assert set(pts) == {(0.25, 0.5), (0.25, 1.0)} and all(len(v["Final"]) == 3 for v in pts.values())
+    final = {float(r.split(",")[1]): float(r.split(",")[14]) for r in rows3[1:]}
+    for p, v in pts.items():
+        assert float(np.mean(v["Final"])) == pytest.approx(final[p[1]], rel=1e-5)
+    assert main(["evaluate", "--run", str(out / "run.json"), "--out", str(tmp_path / "again")]) == 0
+    assert (tmp_path / "again" / "episodes.csv").read_text() == (out / "episodes.csv").read_text()
 
 
 def test_render_writes_an_animated_gif_with_a_metrics_frame(tmp_path, capsys):
@@ -221,7 +225,8 @@ def test_set_values_reach_the_policy(tmp_path):
     assert main(common + ["--out", str(tmp_path / "b"), "--set", "r_human=0.5", "--set", "pred_width=0.5"]) == 0
     ra = json.loads((tmp_path / "a" / "results.json").read_text())
     rb = json.loads((tmp_path / "b" / "results.json").read_text())
-    assert ra["hyperparameters"]["r_human"] == 0.25 and rb["hyperparameters"]["r_human"] == 0.5
+    assert ra["settings"]["socialnav_map"]["hyper"]["r_human"] == 0.25
+    assert rb["settings"]["socialnav_map"]["hyper"]["r_human"] == 0.5
     ea, eb = (list(csv.DictReader((tmp_path / d / "episodes.csv").read_text().splitlines())) for d in "ab")
     assert [r["episode"] for r in ea] == [r["episode"] for r in eb]  # the same episodes
     # bigger human disks change what the robot does: some episode ends elsewhere, later or nearer someone
@@ -282,7 +287,7 @@ def test_map_file_and_buildings_scenario_through_the_cli(tmp_path):
 def test_min_human_distance_is_summarised_over_episodes_with_humans_only():
     import math
 
-    from experiments.evaluate import summarise_metric
+    from experiments.results import summarise_metric
 
     x = np.array([1.0, np.inf, 3.0, np.inf])
     seeds = np.array([0, 0, 1, 1])

@@ -9,7 +9,8 @@ import numpy as np
 import pytest
 
 from experiments.cli import main
-from experiments.compare import compare, config_differences, draw_differences, load_run
+from experiments.compare import compare, config_differences, draw_differences
+from experiments.results import load_results as load_run
 
 COLS = ["method", "seed", "episode", "SR", "SPL", "PSC", "H_Coll", "Final", "path_m", "steps", "min_human_m",
         "wall_bumps", "redraws"]

@@ -7,7 +7,7 @@ from envs.config import CameraConfig, EnvConfig, HumanConfig, SceneConfig
 from envs.env import SocialNavEnv
 from envs.policy import DRAWABLES
 from experiments.methods import BASELINES, METHODS, method_registry
-from sncore.policy import VARIANTS
+from sncore.variants import VARIANTS
 from tests.programs import jitted
 
 SMALL = EnvConfig(scene=SceneConfig(size_m=6.4, geodesic_min_m=1.5, geodesic_max_m=6.0, furniture=2),

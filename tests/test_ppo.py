@@ -208,7 +208,7 @@ def test_params_round_trip_and_errors(room_env, random_params, tmp_path):
 
 
 def test_parse_params():
-    from experiments.methods import parse_params
+    from experiments.flags import parse_params
 
     assert parse_params(["d"], ["astar", "ppo", "ppo_proximity"]) == {"ppo": "d", "ppo_proximity": "d"}
     assert parse_params(["ppo_proximity=e"], ["ppo"]) == {"ppo_proximity": "e"}

@@ -12,8 +12,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def test_readme_python_example_reproduces_the_shipped_episodes(capsys):
     text = (ROOT / "README.md").read_text()
     code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
-    assert "episode_keys(seed=0, episodes=8)" in code and "slots=8" in code
-    small = code.replace("episodes=8", "episodes=2").replace("slots=8", "slots=2")  # two episodes suffice
+    assert "episodes=8, batch=8)" in code
+    small = code.replace("episodes=8, batch=8)", "episodes=2, batch=2)")  # two episodes suffice
     ns = {}
     exec(compile(small, "README.md", "exec"), ns)
     printed = capsys.readouterr().out

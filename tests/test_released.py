@@ -12,9 +12,9 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-from experiments.methods import method_hyper
 from sncore import coords, dynamic, planner, prediction, projection
 from sncore import policy as snm
+from sncore import variants
 from sncore.config import Hyper, PolicyConfig
 
 CAM_W, CAM_H = 24, 18
@@ -208,24 +208,24 @@ def test_window_is_recentred_every_10_steps():
 
 
 def test_released_method_values_and_overrides():
-    h = snm.variant_hyper("socialnav_map/released")
+    h = variants.variant_hyper("socialnav_map/released")
     assert (float(h.w_base), float(h.alpha), float(h.fusion_points), float(h.pred_decay)) == (0.1, 0.3, 3.0, 0.0)
     assert bool(h.band_footprint) and bool(h.released_clearing) and bool(h.released_marks) and float(h.around_cost) == 1.0
-    assert snm.variant_shapes("socialnav_map/released") == {"window_cells": 480, "recentre_every": 10}
-    v = snm.variant_hyper("socialnav_map/released/no_history")
+    assert variants.variant_shapes("socialnav_map/released") == {"window_cells": 480, "recentre_every": 10}
+    v = variants.variant_hyper("socialnav_map/released/no_history")
     assert not bool(v.history_prediction) and float(v.w_base) == 0.1
-    # a user's --set (a Hyper that differs from the defaults) wins over the method's values
-    assert float(method_hyper("socialnav_map/released", Hyper(alpha=0.7)).alpha) == 0.7
-    assert float(method_hyper("socialnav_map/released", {"alpha": 0.5}).alpha) == 0.5  # exact settings
-    assert float(method_hyper("socialnav_map/released", Hyper()).alpha) == 0.3
+    # a user's setting is exact: it wins over the method's own value, also when it equals the default
+    assert float(variants.variant_hyper("socialnav_map/released", {"alpha": 0.7}).alpha) == 0.7
+    assert float(variants.variant_hyper("socialnav_map/released", {"alpha": 0.5}).alpha) == 0.5 == Hyper().alpha
+    assert float(variants.variant_hyper("socialnav_map/released", {}).alpha) == 0.3
     # each departure alone changes one row of the pinned pre-departures method
-    pre = snm.variant_hyper("socialnav_map/pre_departures")
-    for name, (hv, sv) in snm.DEPARTURES.items():
-        d = snm.variant_hyper(f"socialnav_map/released_{name}")
+    pre = variants.variant_hyper("socialnav_map/pre_departures")
+    for name, (hv, sv) in variants.DEPARTURES.items():
+        d = variants.variant_hyper(f"socialnav_map/released_{name}")
         diff = {k for k in Hyper.__dataclass_fields__ if getattr(d, k) != getattr(pre, k)}
         assert diff == set(hv), name
-        shapes = snm.variant_shapes(f"socialnav_map/released_{name}")
-        assert {k for k, v in shapes.items() if snm.variant_shapes("socialnav_map/pre_departures")[k] != v} == set(sv)
+        shapes = variants.variant_shapes(f"socialnav_map/released_{name}")
+        assert {k for k, v in shapes.items() if variants.variant_shapes("socialnav_map/pre_departures")[k] != v} == set(sv)
 
 
 def test_bad_values_of_the_new_options_are_refused_by_name():
@@ -294,25 +294,27 @@ def test_departures_tables_recompute_from_the_runs(tmp_path):
 
 def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
     """`snmap departures --table-only` pairs the methods whose points are all there and runs none."""
+    import json
+
     from experiments import departures, stats
     from experiments.cli import build_parser
     from experiments.flags import build_env
-    from experiments.points import fingerprint, method_digest, point_path
+    from experiments.methods import resolve
+    from experiments.points import code_stamp, fingerprint, point_path
     from experiments.stats import EXTRA
-    from sncore.config import parse_set
 
     args = build_parser().parse_args(["departures", "--part", "method", "--table-only", "--episodes", "5",
                                       "--out", str(tmp_path)])
     env = build_env(args)
-    fp = fingerprint(env, 5, parse_set([]))
+    fp = fingerprint(env, 5)
     rng = np.random.default_rng(2)
     vals = {}
     (tmp_path / "points").mkdir()
     for m in (departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion"):
         vals[m] = {k: rng.random(5) for k in stats.METRICS + EXTRA}
         # the fusion point under another method's digest: never read as fusion's
-        dg = method_digest(env, m if m != "socialnav_map/released_fusion" else "socialnav_map/released_marks", parse_set([]))
-        np.savez(point_path(tmp_path / "points", m, 0, fp + dg),
+        dg = resolve(m if m != "socialnav_map/released_fusion" else "socialnav_map/released_marks").digest(env)
+        np.savez(point_path(tmp_path / "points", m, 0, fp + dg), c_code=json.dumps(code_stamp(resolve(m).code())),
                  **{f"m_{k}": v for k, v in vals[m].items()}, r_ok=np.ones(5, bool), r_redraws=np.zeros(5, int))
     assert departures.run(args) == 0
     table = (tmp_path / "departures.md").read_text()
@@ -330,18 +332,19 @@ def test_a_departures_run_of_some_rows_keeps_every_finished_row_in_the_results(t
     from experiments import departures, stats
     from experiments.cli import build_parser
     from experiments.flags import build_env
-    from experiments.points import fingerprint, method_digest, point_path
+    from experiments.methods import resolve
+    from experiments.points import code_stamp, fingerprint, point_path
     from experiments.stats import EXTRA
-    from sncore.config import parse_set
 
     args = build_parser().parse_args(["departures", "--part", "method", "--rows", "marks", "--episodes", "5",
                                       "--out", str(tmp_path)])
     env = build_env(args)
-    fp = fingerprint(env, 5, parse_set([]))
+    fp = fingerprint(env, 5)
     rng = np.random.default_rng(3)
     (tmp_path / "points").mkdir()
     for m in (departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion", "socialnav_map"):
-        np.savez(point_path(tmp_path / "points", m, 0, fp + method_digest(env, m, parse_set([]))),
+        np.savez(point_path(tmp_path / "points", m, 0, fp + resolve(m).digest(env)),
+                 c_code=json.dumps(code_stamp(resolve(m).code())),
                  **{f"m_{k}": rng.random(5) for k in stats.METRICS + EXTRA}, r_ok=np.ones(5, bool),
                  r_redraws=np.zeros(5, int))
     assert departures.run(args) == 0
@@ -374,15 +377,15 @@ def test_the_committed_departure_points_are_found_by_the_command_that_made_them(
     from envs.config import preset
     from envs.env import SocialNavEnv
     from experiments import departures
-    from experiments.points import fingerprint, method_digest, point_path
-    from sncore.config import parse_set
+    from experiments.methods import resolve
+    from experiments.points import fingerprint, point_path
 
     folder = pathlib.Path(__file__).resolve().parents[1] / "docs/results/departures/points"
     env = SocialNavEnv(preset("socialnav_map_blocking"))
-    fp = fingerprint(env, 1000, parse_set([]))
+    fp = fingerprint(env, 1000)
     for m in [departures.REF, "socialnav_map", *(f"socialnav_map/released_{r}" for r in
                                                  ("window", "fusion", "footprint", "decay", "around", "clearing", "marks"))]:
-        assert point_path(folder, m, 0, fp + method_digest(env, m, parse_set([]))).exists(), m
+        assert point_path(folder, m, 0, fp + resolve(m).digest(env)).exists(), m
 
 
 def test_the_committed_table2_points_are_found_by_the_command_that_made_them():
@@ -393,20 +396,20 @@ def test_the_committed_table2_points_are_found_by_the_command_that_made_them():
 
     from envs.config import preset
     from envs.env import SocialNavEnv
-    from experiments.points import fingerprint, method_digest, point_path
-    from sncore.config import parse_set
-    from sncore.policy import ABLATIONS
+    from experiments.methods import resolve
+    from experiments.points import fingerprint, point_path
+    from sncore.variants import ABLATIONS
 
     folder = pathlib.Path(__file__).resolve().parents[1] / "docs/results/table2/points"
     env = SocialNavEnv(preset("socialnav_map"))
-    fp = fingerprint(env, 1000, parse_set([]))
+    fp = fingerprint(env, 1000)
     for base in ("socialnav_map", "socialnav_map/released"):
         for m in [base, *(f"{base}/{a}" for a in ABLATIONS)]:
             for seed in (0, 1):
-                assert point_path(folder, m, seed, fp + method_digest(env, m, parse_set([]))).exists(), (m, seed)
-    # a method that sets the new field is another point
-    assert method_digest(env, "socialnav_map/no_turn_lock", parse_set([])) != method_digest(env, "socialnav_map", parse_set([]))
-    assert fingerprint(env, 1000, parse_set(["turn_lock=false"])) != fp
+                assert point_path(folder, m, seed, fp + resolve(m).digest(env)).exists(), (m, seed)
+    # a method that sets the new field is another point, by its switch or by a setting
+    assert resolve("socialnav_map/no_turn_lock").digest(env) != resolve("socialnav_map").digest(env)
+    assert resolve("socialnav_map", {"turn_lock": False}).digest(env) == resolve("socialnav_map/no_turn_lock").digest(env)
 
 
 def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose(monkeypatch):
@@ -418,24 +421,23 @@ def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose(monkeyp
 
     from envs.config import preset
     from envs.env import SocialNavEnv
-    from experiments.points import fingerprint, method_digest, point_path
-    from sncore.config import parse_set
+    from experiments.methods import resolve
+    from experiments.points import fingerprint, point_path
 
     root = pathlib.Path(__file__).resolve().parents[1] / "docs/results"
     env = SocialNavEnv(preset("socialnav_map"))
-    none = parse_set([])
-    fp = fingerprint(env, 512, none)
+    fp = fingerprint(env, 512)
     for seed, methods in ((100, ("socialnav_map_plus/locked", "socialnav_map_plus/no_turn_toward",
                                  "socialnav_map_plus/turn_lock", "socialnav_map_plus")),
                           (101, ("socialnav_map_plus/locked", "socialnav_map_plus"))):
         for m in methods:
             assert point_path(root / f"dev-turning/seed{seed}/points", m, seed,
-                              fp + method_digest(env, m, none)).exists(), (m, seed)
-    fp = fingerprint(env, 1000, none)
+                              fp + resolve(m).digest(env)).exists(), (m, seed)
+    fp = fingerprint(env, 1000)
     for seed in (0, 1, 2):
         m = "socialnav_map_plus/locked"
-        assert point_path(root / "table1_socialnav_map/points", m, seed, fp + method_digest(env, m, none)).exists(), seed
-    assert method_digest(env, "socialnav_map_plus", none) != method_digest(env, "socialnav_map_plus/locked", none)
+        assert point_path(root / "table1_socialnav_map/points", m, seed, fp + resolve(m).digest(env)).exists(), seed
+    assert resolve("socialnav_map_plus").digest(env) != resolve("socialnav_map_plus/locked").digest(env)
     # the replayed crowds' and the no-humans rows (other environments, the CLI's own flags, with
     # the paths as the commands gave them: relative to the project root)
     monkeypatch.chdir(root.parent.parent)
@@ -449,9 +451,9 @@ def test_socialnav_map_plus_is_the_method_its_turning_measurements_chose(monkeyp
     for folder, flags in rows.items():
         args = build_parser().parse_args(["evaluate", *flags])
         env = build_env(args)
-        fp = fingerprint(env, args.episodes, none)
+        fp = fingerprint(env, args.episodes)
         for m in ("socialnav_map_plus", "socialnav_map_plus/locked"):
-            assert point_path(root / folder / "points", m, 0, fp + method_digest(env, m, none)).exists(), (folder, m)
+            assert point_path(root / folder / "points", m, 0, fp + resolve(m).digest(env)).exists(), (folder, m)
 
 
 def test_every_switch_variant_is_its_method_with_exactly_its_switch():
@@ -471,16 +473,16 @@ def test_every_switch_variant_is_its_method_with_exactly_its_switch():
         "socialnav_map/velocity": ("socialnav_map", {"velocity_predictor": True}),
         "socialnav_map/no_turn_lock": ("socialnav_map", {"turn_lock": False}),
     })
-    assert set(want) <= set(snm.VARIANTS)
+    assert set(want) <= set(variants.VARIANTS)
     for bad in ("socialnav_map/no_such_switch", "socialnav"):  # refused in one line that lists the names
-        for fn in (snm.variant_hyper, snm.variant_shapes, lambda v: snm.make_config(PCFG, None, v)):
+        for fn in (variants.variant_hyper, variants.variant_shapes, lambda v: variants.config(PCFG, v)):
             with pytest.raises(ValueError, match=rf"^unknown variant '{bad}'; allowed: \[.*'socialnav_map/velocity'.*\]$"):
                 fn(bad)
     for name, (base, switch) in want.items():
-        v, full = snm.variant_hyper(name), snm.variant_hyper(base)
+        v, full = variants.variant_hyper(name), variants.variant_hyper(base)
         diff = {k: bool(getattr(v, k)) for k in Hyper.__dataclass_fields__ if getattr(v, k) != getattr(full, k)}
         assert diff == switch, name
-        assert snm.variant_shapes(name) == snm.variant_shapes(base), name
+        assert variants.variant_shapes(name) == variants.variant_shapes(base), name
 
 
 def _marks_rule(agent, heading, width, released):

@@ -77,20 +77,23 @@ def test_report_pairs_each_variant_with_its_own_full_method_on_common_episodes()
 def test_ablation_command_writes_table2_from_the_csv(tmp_path, monkeypatch):
     """``snmap ablation`` rewrites table.md / table.tex as Table II and adds the report to
     results.json, computed from the episodes.csv the evaluation wrote (stubbed here)."""
-    from experiments import ablation, evaluate
+    from types import SimpleNamespace
+
+    from experiments import ablation
     from experiments.cli import build_parser
+    from sncore.variants import ablation_of
 
     finals = {m: (lambda k: lambda rng, s, e: 0.5 + 0.01 * ((e * 7 + k) % 5))(k)
-              for k, m in enumerate(ablation.methods_of("socialnav_map"))}
+              for k, m in enumerate(ablation_of("socialnav_map"))}
 
-    def fake_run_evaluation(args, methods, label=""):
-        assert methods == ablation.methods_of("socialnav_map") and args.paired_with == "socialnav_map"
+    def fake_evaluate_run(run, **kw):
+        assert run.labels == ablation_of("socialnav_map") and run.paired_with == "socialnav_map"
         (tmp_path / "episodes.csv").write_text(_csv(finals, n=10, seeds=(0,)))
         summ = {"mean": 0.5, "boot95": [0.4, 0.6]}
-        return {"episodes": 10, "seeds": [0], "preset": "socialnav_map",
-                "methods": {m: {k: summ for k in COLS} for m in methods}}
+        return SimpleNamespace(doc={"episodes": 10, "seeds": [0], "preset": "socialnav_map",
+                                    "methods": {m: {k: summ for k in COLS} for m in run.labels}})
 
-    monkeypatch.setattr(evaluate, "run_evaluation", fake_run_evaluation)
+    monkeypatch.setattr(ablation, "evaluate_run", fake_evaluate_run)
     args = build_parser().parse_args(["ablation", "--episodes", "10", "--out", str(tmp_path)])
     assert ablation.run(args) == 0
     doc = json.loads((tmp_path / "results.json").read_text())
@@ -104,22 +107,25 @@ def test_ablation_command_writes_table2_from_the_csv(tmp_path, monkeypatch):
 def test_ablation_of_socialnav_map_plus_runs_its_switches_and_keeps_evaluates_tables(tmp_path, monkeypatch):
     """``snmap ablation --method socialnav_map_plus``: the full method and one variant per addition
     switched off, paired with it; no Table II (its rows are not the paper's), evaluate's tables kept."""
-    from experiments import ablation, evaluate
+    from types import SimpleNamespace
+
+    from experiments import ablation
     from experiments.cli import build_parser
+    from sncore.variants import ablation_of
 
     want = ["socialnav_map_plus", "socialnav_map_plus/no_safety", "socialnav_map_plus/no_velocity",
             "socialnav_map_plus/turn_lock", "socialnav_map_plus/no_turn_toward"]
-    assert ablation.methods_of("socialnav_map_plus") == want
+    assert ablation_of("socialnav_map_plus") == want
 
-    def fake_run_evaluation(args, methods, label=""):
-        assert methods == want and args.paired_with == "socialnav_map_plus"
-        (tmp_path / "episodes.csv").write_text(_csv({m: (lambda rng, s, e: 0.5) for m in methods}, n=4, seeds=(0,)))
+    def fake_evaluate_run(run, **kw):
+        assert run.labels == want and run.paired_with == "socialnav_map_plus"
+        (tmp_path / "episodes.csv").write_text(_csv({m: (lambda rng, s, e: 0.5) for m in run.labels}, n=4, seeds=(0,)))
         (tmp_path / "table.md").write_text("evaluate's table")
         summ = {"mean": 0.5, "boot95": [0.4, 0.6]}
-        return {"episodes": 4, "seeds": [0], "preset": "socialnav_map",
-                "methods": {m: {k: summ for k in COLS} for m in methods}}
+        return SimpleNamespace(doc={"episodes": 4, "seeds": [0], "preset": "socialnav_map",
+                                    "methods": {m: {k: summ for k in COLS} for m in run.labels}})
 
-    monkeypatch.setattr(evaluate, "run_evaluation", fake_run_evaluation)
+    monkeypatch.setattr(ablation, "evaluate_run", fake_evaluate_run)
     args = build_parser().parse_args(["ablation", "--method", "socialnav_map_plus", "--episodes", "4",
                                       "--out", str(tmp_path)])
     assert ablation.run(args) == 0

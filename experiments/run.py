@@ -47,6 +47,15 @@ HUMAN_MODELS = {"walkers": "", "social_force": "social_force", "sfm": "social_fo
 POOLS = ("serial", "lockstep")
 
 
+def _fields_of(cls, doc: dict, what: str) -> dict:
+    """``doc`` (a run file's object) checked against ``cls``'s fields: one line naming an unknown one."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    bad = sorted(set(doc) - known)
+    if bad:
+        raise ValueError(f"run file: unknown {what}field {bad[0]!r}; allowed: {sorted(known)}")
+    return dict(doc)
+
+
 def _frozen_settings(settings) -> tuple:
     if isinstance(settings, tuple):
         settings = dict(settings)
@@ -94,11 +103,7 @@ class EnvSpec:
 
     @classmethod
     def from_json(cls, doc: dict) -> "EnvSpec":
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = sorted(set(doc) - known)
-        if bad:
-            raise ValueError(f"run file: unknown env field {bad[0]!r}; allowed: {sorted(known)}")
-        return cls(**doc)
+        return cls(**_fields_of(cls, doc, "env "))
 
 
 @functools.lru_cache(maxsize=16)
@@ -199,10 +204,7 @@ class MethodSpec:
     def from_json(cls, doc) -> "MethodSpec":
         if isinstance(doc, str):
             return cls(doc)
-        known = {"name", "settings", "params", "label"}
-        bad = sorted(set(doc) - known)
-        if bad:
-            raise ValueError(f"run file: unknown method field {bad[0]!r}; allowed: {sorted(known)}")
+        doc = _fields_of(cls, doc, "method ")
         return cls(doc["name"], doc.get("settings") or {}, doc.get("params"), doc.get("label"))
 
 
@@ -266,11 +268,7 @@ class Run:
 
     @classmethod
     def from_json(cls, doc: dict) -> "Run":
-        known = {f.name for f in dataclasses.fields(cls)}
-        bad = sorted(set(doc) - known)
-        if bad:
-            raise ValueError(f"run file: unknown field {bad[0]!r}; allowed: {sorted(known)}")
-        return cls(**{k: v for k, v in doc.items()})
+        return cls(**_fields_of(cls, doc, ""))
 
     @classmethod
     def read(cls, path) -> "Run":

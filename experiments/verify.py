@@ -108,9 +108,10 @@ def _differences(a: dict, b: dict, n: int, rtol: float = 0.0) -> list:
 
 
 def verify_folder(folder, episodes: int = 16, stamp: bool = False, batch: int = 16, rtol: float = 0.0) -> list:
-    """One row per point of ``folder/points``: {point, method, seed, status, detail} (see the
-    module); with ``stamp``, points whose episodes recompute equal (bit for bit: a stamp is
-    never written under ``rtol``) get today's code stamp."""
+    """One row per point of ``folder/points``: {point, method, seed, status, detail,
+    stamp_current (whether its stamp names today's code)} (see the module); with ``stamp``,
+    points whose episodes recompute equal (bit for bit: a stamp is never written under ``rtol``)
+    get today's code stamp."""
     from envs.rollout import run_episodes
 
     if stamp and rtol:
@@ -137,8 +138,10 @@ def verify_folder(folder, episodes: int = 16, stamp: bool = False, batch: int = 
             bad = _differences(fresh, out, n, rtol)
             code = code_stamp(m.code())
             changed = stamp_changes(old, code)
+            row["stamp_current"] = not changed
             if bad:
-                rows.append({**row, "status": "differs", "detail": f"first {n} episodes: {', '.join(bad)} differ"})
+                rows.append({**row, "status": "differs", "detail": f"first {n} episodes: {', '.join(bad)} differ"
+                             + (" (its stamp names today's code)" if not changed else f" ({changed})")})
             elif not changed:
                 rows.append({**row, "status": "current", "detail": f"first {n} episodes equal"})
             else:

@@ -11,8 +11,9 @@ round is the four sweep directions; rounds repeat in a ``lax.while_loop`` until
 the largest update falls below ``tol`` or ``max_rounds`` is reached. A field that
 no update can change any more (tested in one vectorised pass) ends the loop
 early: the sweeps that would only confirm it are skipped, with the same result.
-On XLA:CPU a sweep costs about 0.6 us per diagonal whatever its length (the
-per-kernel cost of the loop body), so the rounds, not the cells, set the time.
+On the 2-core CPU a sweep costs about half a microsecond per anti-diagonal of
+192 cells (the loop body's kernels, more than its arithmetic), so the rounds and
+the diagonals set the time.
 
 Units: distances are in cells. Cells that are blocked or cannot be reached hold
 ``UNREACHABLE`` (a large finite value, never inf, so that the upwind update
@@ -94,25 +95,33 @@ def _sweep(sheared, floor, reverse: bool):
     c+1 (old). Reverse (-i, -j): the mirror image, scanning rows backwards.
     Source cells hold 0 and stay 0 (min with a non-negative update), so they
     need no mask of their own.
+    The neighbours one index along a row come shifted already: the old rows' shift is
+    made once for the whole grid, the done row's is carried from the step that made it.
+    Shifting inside the loop body (a concatenate in the fused update) kept XLA:CPU from
+    vectorising it: 2-3x slower, the same values bit for bit.
     """
     big = jnp.full((1, sheared.shape[1]), UNREACHABLE, sheared.dtype)
+    pad = big[0, :1]
+    col = jnp.full((sheared.shape[0], 1), UNREACHABLE, sheared.dtype)
     if reverse:
         other = jnp.concatenate([big, sheared[:-1]], axis=0)  # row c-1, old
+        other_s = jnp.concatenate([col, other[:, :-1]], axis=1)  # its (i-1, j) neighbours
     else:
         other = jnp.concatenate([sheared[1:], big], axis=0)  # row c+1, old
-    pad = big[0, :1]
+        other_s = jnp.concatenate([other[:, 1:], col], axis=1)  # its (i+1, j) neighbours
 
-    def body(done, row):
-        cur, old, fl = row
-        if reverse:  # done = row c+1 (new): (i+1, j) is done[i+1], (i-1, j) is old[i-1]
-            a = jnp.minimum(jnp.concatenate([done[1:], pad]), jnp.concatenate([pad, old[:-1]]))
-        else:  # done = row c-1 (new): (i-1, j) is done[i-1], (i+1, j) is old[i+1]
-            a = jnp.minimum(jnp.concatenate([pad, done[:-1]]), jnp.concatenate([old[1:], pad]))
+    def shift(row):  # the done row's neighbours along the row, as the next step reads them
+        return jnp.concatenate([row[1:], pad]) if reverse else jnp.concatenate([pad, row[:-1]])
+
+    def body(carry, row):
+        done, done_s = carry  # done_s: (i+1, j) of the done row (reverse), (i-1, j) (forward)
+        cur, old, old_s, fl = row
+        a = jnp.minimum(done_s, old_s)
         b = jnp.minimum(done, old)
-        new = jnp.maximum(fl, jnp.minimum(cur, _godunov(a, b)))
-        return new, new
+        new = lax.optimization_barrier(jnp.maximum(fl, jnp.minimum(cur, _godunov(a, b))))
+        return (new, shift(new)), new
 
-    _, out = lax.scan(body, big[0], (sheared, other, floor), reverse=reverse)
+    _, out = lax.scan(body, (big[0], big[0]), (sheared, other, other_s, floor), reverse=reverse)
     return out
 
 
@@ -143,17 +152,16 @@ def sweep_solve(free, source, init, changed, max_rounds: int, tol: float, skip_f
     h, w = free.shape
     src = source & free
     u0 = jnp.where(src, 0.0, jnp.where(free, init, UNREACHABLE)).astype(jnp.float32)
-    # A leading axis of size 1 makes XLA:CPU emit a much faster scan body, and
-    # barriers keep the shears out of the scan (each measured about 2x).
-    fwd = jax.vmap(functools.partial(_sweep, reverse=False))
-    rev = jax.vmap(functools.partial(_sweep, reverse=True))
+    # Barriers keep the shears out of the scan (measured about 2x).
+    fwd = functools.partial(_sweep, reverse=False)
+    rev = functools.partial(_sweep, reverse=True)
     barrier = lax.optimization_barrier
 
     def pair(d, fl):
         def run(u):
             s = barrier(_shear(_orient(u, d), UNREACHABLE))
-            s = barrier(fwd(s[None], fl[None])[0])
-            s = barrier(rev(s[None], fl[None])[0])
+            s = barrier(fwd(s, fl))
+            s = barrier(rev(s, fl))
             return _orient(_unshear(s, w), d)
 
         return run

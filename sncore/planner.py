@@ -22,6 +22,25 @@ __all__ = ["dilate", "disk_mask", "traversable", "around_cost", "short_term_goal
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP  # noqa: F401  (re-exported: the planner's actions)
 
 
+def _nearest_sq(mask, half: int):
+    """float32[H, W]: the squared distance (cells^2) from each cell to the nearest True cell of
+    bool[H, W] ``mask`` within the (2 half + 1)^2 square around it (the cell itself included),
+    2 half^2 + 1 where there is none. Separable, so exact: a row pass takes min dx^2 over the row's
+    offsets, a column pass min dy^2 + that; 2 (2 half + 1) shifted minima in all (small
+    integers: no rounding)."""
+    H, W = mask.shape
+    none = np.float32(2 * half * half + 1)
+    p = jnp.pad(jnp.where(mask, np.float32(0.0), none), ((0, 0), (half, half)), constant_values=none)
+    row = jnp.full((H, W), none)
+    for dx in range(-half, half + 1):
+        row = jnp.minimum(row, p[:, half + dx:half + dx + W] + np.float32(dx * dx))
+    q = jnp.pad(row, ((half, half), (0, 0)), constant_values=none)
+    d2 = jnp.full((H, W), none)
+    for dy in range(-half, half + 1):
+        d2 = jnp.minimum(d2, q[half + dy:half + dy + H] + np.float32(dy * dy))
+    return jnp.minimum(d2, none)
+
+
 def dilate(mask, radius, max_r: int):
     """Binary dilation of bool[H, W] by a disk of (traced) radius <= max_r cells."""
     out = mask
@@ -75,16 +94,9 @@ def around_cost(free, half: int = AROUND_HALF_CELLS):
     max(d over the band) - d in the band, 0 elsewhere: highest against the obstacles, falling to 0
     at the band's outer edge. free bool[H, W] -> float32[H, W].
     """
-    H, W = free.shape
-    p = jnp.pad(~free, half)
-    d = jnp.full((H, W), jnp.inf, jnp.float32)
-    for dy in range(-half, half + 1):
-        for dx in range(-half, half + 1):
-            if (dy, dx) == (0, 0):
-                continue
-            hit = p[half + dy:half + dy + H, half + dx:half + dx + W]
-            d = jnp.minimum(d, jnp.where(hit, np.float32(np.hypot(dy, dx)), jnp.inf))
-    band = free & jnp.isfinite(d)
+    d2 = _nearest_sq(~free, half)
+    band = free & (d2 <= 2 * half * half)
+    d = jnp.sqrt(d2)  # (float32 sqrt of an integer up to 2 half^2 + 1: the hypot of its offsets, rounded)
     dmax = jnp.max(jnp.where(band, d, 0.0))
     return jnp.where(band, dmax - d, 0.0).astype(jnp.float32)
 

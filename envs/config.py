@@ -8,8 +8,8 @@ import math
 from sncore import camera
 from sncore.fields import check_range, parse_value, split_assignment
 
-__all__ = ["AVOIDANCE", "OBSERVE", "PRESETS", "CameraConfig", "EnvConfig", "HumanConfig", "NoisyObsConfig",
-           "RobotConfig", "SceneConfig", "apply_overrides", "check_range", "preset", "scenario_config"]
+__all__ = ["AVOIDANCE", "OBSERVE", "PRESETS", "CameraConfig", "EnvConfig", "HumanConfig", "MetricsConfig",
+           "NoisyObsConfig", "RobotConfig", "SceneConfig", "apply_overrides", "check_range", "preset", "scenario_config"]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -190,6 +190,35 @@ class NoisyObsConfig:
 
 
 @dataclasses.dataclass(frozen=True)
+class MetricsConfig:
+    """What an episode's social metrics count (docs/metrics.md). Distances between bodies are
+    surface to surface: the robot's footprint (its disk, or its capsule with
+    ``robot.body_length_m``) to a human's disk, 0 at contact."""
+
+    # steps with a human closer than this, body to body: about the edge of intimate space (0.45 m)
+    space_inner_m: float = 0.5
+    # and closer than this: inside personal space (0.45-1.2 m)
+    space_outer_m: float = 1.0
+    # a step on which the robot does not move (a turn in place, a blocked step) with a human
+    # this close counts as freezing
+    freeze_m: float = 1.0
+    # a time-out whose last ``stuck_steps`` steps brought no new closest approach to the goal (by
+    # at least ``stuck_m``, geodesic) is "stuck": a fifth of the default time limit
+    stuck_steps: int = 100
+    stuck_m: float = 0.1
+    # time-to-collision (steps) reads this when no human approaches within it
+    ttc_cap_steps: float = 50.0
+
+    def __post_init__(self):
+        check_range("metrics.space_inner_m", self.space_inner_m, 0.0, 10.0)
+        check_range("metrics.space_outer_m", self.space_outer_m, self.space_inner_m, 10.0)
+        check_range("metrics.freeze_m", self.freeze_m, 0.0, 10.0)
+        check_range("metrics.stuck_steps", self.stuck_steps, 1, 100000)
+        check_range("metrics.stuck_m", self.stuck_m, 0.0, 10.0)
+        check_range("metrics.ttc_cap_steps", self.ttc_cap_steps, 1.0, 100000.0)
+
+
+@dataclasses.dataclass(frozen=True)
 class EnvConfig:
     scene: SceneConfig = SceneConfig()
     robot: RobotConfig = RobotConfig()
@@ -210,6 +239,8 @@ class EnvConfig:
     # or "noisy" (a detector and tracker over the fov tier: obs_noise)
     observe: str = "oracle"
     obs_noise: NoisyObsConfig = NoisyObsConfig()
+    # the thresholds of the social metrics (they change no episode, only what is counted)
+    metrics: MetricsConfig = MetricsConfig()
 
     @classmethod
     def from_dict(cls, d: dict, removed: dict | None = None) -> "EnvConfig":
@@ -217,7 +248,7 @@ class EnvConfig:
         configuration). Fields it lacks take their defaults; a field no longer in the config is
         dropped while it holds the value in ``removed`` ({name: value}), else refused."""
         groups = {"scene": SceneConfig, "robot": RobotConfig, "camera": CameraConfig, "humans": HumanConfig,
-                  "obs_noise": NoisyObsConfig}
+                  "obs_noise": NoisyObsConfig, "metrics": MetricsConfig}
         known = {f.name for f in dataclasses.fields(cls)}
         kw = {}
         for k, v in d.items():
@@ -328,7 +359,7 @@ def apply_overrides(cfg: EnvConfig, items) -> EnvConfig:
         leaf = parts[-1]
         if leaf not in fields or dataclasses.is_dataclass(getattr(sub, leaf)) or (len(parts) == 1 and leaf == "scene"):
             allowed = sorted([f.name for f in dataclasses.fields(EnvConfig) if not dataclasses.is_dataclass(getattr(cfg, f.name))]
-                             + [f"{g}.{f.name}" for g in ("robot", "humans", "camera", "obs_noise")
+                             + [f"{g}.{f.name}" for g in ("robot", "humans", "camera", "obs_noise", "metrics")
                                 for f in dataclasses.fields(getattr(cfg, g))])
             raise ValueError(f"unknown env field {name!r}; allowed: {allowed}")
         value = parse_value(f"env field {name}", text, type(getattr(sub, leaf)).__name__)

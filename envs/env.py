@@ -25,14 +25,32 @@ with contextlib.redirect_stdout(io.StringIO()):  # brax -> mujoco.mjx prints "Fa
 from envs.config import EnvConfig
 from envs.episode import Episode, coarse_factor, sample_episode
 from envs.floorplan import generate
-from envs.geometry import disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
+from envs.geometry import cell_of, disk_clear, dot2, mul_exact_terms, norm2, wrap_angle
 from envs.humans import HumanState, init_humans, replay_humans, step_humans
 from envs.raycast import render_depth
 from sncore.actions import FORWARD, LEFT, RIGHT, STOP
 from sncore.eikonal import UNREACHABLE, distance_field
 
-__all__ = ["SimState", "SocialNavEnv", "STOP", "FORWARD", "LEFT", "RIGHT"]
+__all__ = ["SimState", "SocialNavEnv", "Tally", "STOP", "FORWARD", "LEFT", "RIGHT"]
 
+
+
+@flax.struct.dataclass
+class Tally:
+    """The social metrics' running counts of an episode (docs/metrics.md; thresholds in
+    ``EnvConfig.metrics``): read when it ends, never by the robot or the humans."""
+
+    start_overlap: jax.Array  # bool: a human inside the robot's footprint at the start
+    best_goal_m: jax.Array  # float32 closest geodesic approach to the goal so far (m)
+    progress_t: jax.Array  # int32 the step of the last such approach closer by at least stuck_m
+    min_ttc: jax.Array  # float32 smallest time-to-collision (steps, capped)
+    inner_steps: jax.Array  # int32 steps with a human within space_inner_m, body to body
+    outer_steps: jax.Array  # int32 ... within space_outer_m
+    min_wall_m: jax.Array  # float32 smallest clearance (m) of the robot's centre to an occupied cell's centre
+    turning_rad: jax.Array  # float32 total heading change (rad)
+    turns: jax.Array  # int32 turns in place
+    freeze_steps: jax.Array  # int32 steps without moving while a human is within freeze_m
+    collider: jax.Array  # int32 who closed the gap at the collision (envs.metrics.COLLIDERS), 0 without one
 
 
 @flax.struct.dataclass
@@ -60,6 +78,7 @@ class SimState:
     ghost: HumanState = None
     dev_sum: jax.Array = None  # sum over steps of the mean distance (m) of a human from its robot-free self
     extra_path: jax.Array = None  # sum over humans of path walked (m) minus the robot-free path
+    tally: Tally = None  # the social metrics' counts
 
 
 class SocialNavEnv(Env):
@@ -187,10 +206,17 @@ class SocialNavEnv(Env):
         else:
             hs = init_humans(k_h, ep, self.cfg)
         d0 = self.human_distance(ep.start[:2], hs, ep)
+        rc = self.cfg.robot
+        r, c = cell_of(ep.start[:2], self.res, ep.clear_m.shape)
+        tally = Tally(start_overlap=self.body_gap(ep.start, hs, ep) < rc.radius_m + self.cfg.humans.radius_m,
+                      best_goal_m=self._goal_m(ep, ep.start[:2]), progress_t=jnp.int32(0),
+                      min_ttc=jnp.float32(self.cfg.metrics.ttc_cap_steps), inner_steps=jnp.int32(0),
+                      outer_steps=jnp.int32(0), min_wall_m=ep.clear_m[r, c], turning_rad=jnp.float32(0.0),
+                      turns=jnp.int32(0), freeze_steps=jnp.int32(0), collider=jnp.int32(0))
         sim = SimState(ep=ep, humans=hs, pose=ep.start, t=jnp.int32(0), done=jnp.bool_(False),
                        stopped=jnp.bool_(False), collided=jnp.bool_(False), blocked=jnp.bool_(False),
                        path_m=jnp.float32(0.0), psc_steps=jnp.int32(0), min_human_m=d0,
-                       bumps=jnp.int32(0), key=k_s)
+                       bumps=jnp.int32(0), key=k_s, tally=tally)
         if self.disturbs:
             sim = sim.replace(ghost=hs, dev_sum=jnp.float32(0.0), extra_path=jnp.float32(0.0))
         if self.cfg.observe == "noisy":
@@ -311,8 +337,52 @@ class SocialNavEnv(Env):
                         min_human_m=jnp.minimum(sim.min_human_m, dmin),
                         bumps=sim.bumps + blocked.astype(jnp.int32), key=k_next,
                         track_xy=sim.track_xy, track_heading=sim.track_heading, track_age=sim.track_age,
-                        ghost=ghost, dev_sum=dev_sum, extra_path=extra_path)
+                        ghost=ghost, dev_sum=dev_sum, extra_path=extra_path,
+                        tally=self._tally(sim, action, pose, hs, moved, collided, t))
         return self.track(new) if cfg.observe == "noisy" else new
+
+    def _goal_m(self, ep, xy):
+        """The geodesic distance (m) from xy [2] to the goal, read from the goal's field at xy's cell
+        (on the map inflated by the robot; inf where the cell is cut off from the goal)."""
+        r, c = cell_of(xy, self.res, ep.goal_field.shape)
+        g = ep.goal_field[r, c]
+        return jnp.where(g < 0.5 * UNREACHABLE, g * self.res, jnp.inf)
+
+    def _tally(self, sim, action, pose, hs, moved, collided, t) -> Tally:
+        """The social metrics' counts after one step from ``sim`` to (``pose``, ``hs``)."""
+        cfg, rc, mc = self.cfg, self.cfg.robot, self.cfg.metrics
+        ty, ep = sim.tally, sim.ep
+        reach = rc.radius_m + cfg.humans.radius_m
+        on = ep.human_valid & hs.present
+        gap = self.body_gap(pose, hs, ep) - reach  # body to body (m); inf without humans
+        goal_m = self._goal_m(ep, pose[:2])
+        better = goal_m <= ty.best_goal_m - mc.stuck_m
+        # time-to-collision: each present human's centre, the robot's and this step's displacements
+        # extrapolated; the smallest time (steps) at which the centres come within the disks' reach
+        p = hs.xy - pose[None, :2]
+        v = (hs.xy - sim.humans.xy) - (pose[:2] - sim.pose[:2])[None]
+        a, b, c0 = dot2(v, v), 2.0 * dot2(p, v), dot2(p, p) - reach * reach
+        disc = b * b - 4.0 * a * c0
+        root = (-b - jnp.sqrt(jnp.maximum(disc, 0.0))) / jnp.maximum(2.0 * a, 1e-12)
+        ttc = jnp.where(c0 <= 0.0, 0.0, jnp.where((a > 0) & (b < 0) & (disc >= 0), root, jnp.inf))
+        ttc = jnp.minimum(jnp.min(jnp.where(on, ttc, jnp.inf)), mc.ttc_cap_steps)
+        # who closed the gap: the robot's move against the humans where they were, the humans' against
+        # the robot where it was (both, or neither alone: "both"; a start inside the footprint: "start")
+        robot_alone = self.body_gap(pose, sim.humans, ep) < reach
+        human_alone = self.body_gap(sim.pose, hs, ep) < reach
+        who = jnp.where(ty.start_overlap, 4, jnp.where(robot_alone & ~human_alone, 1,
+                                                        jnp.where(human_alone & ~robot_alone, 2, 3)))
+        r, c = cell_of(pose[:2], self.res, ep.clear_m.shape)
+        turned = (action == LEFT) | (action == RIGHT)
+        return Tally(start_overlap=ty.start_overlap, best_goal_m=jnp.where(better, goal_m, ty.best_goal_m),
+                     progress_t=jnp.where(better, t, ty.progress_t), min_ttc=jnp.minimum(ty.min_ttc, ttc),
+                     inner_steps=ty.inner_steps + (gap < mc.space_inner_m).astype(jnp.int32),
+                     outer_steps=ty.outer_steps + (gap < mc.space_outer_m).astype(jnp.int32),
+                     min_wall_m=jnp.minimum(ty.min_wall_m, ep.clear_m[r, c]),
+                     turning_rad=ty.turning_rad + jnp.abs(wrap_angle(pose[2] - sim.pose[2])),
+                     turns=ty.turns + turned.astype(jnp.int32),
+                     freeze_steps=ty.freeze_steps + ((moved == 0.0) & (gap < mc.freeze_m)).astype(jnp.int32),
+                     collider=jnp.where(collided, who, 0).astype(jnp.int32))
 
     def success(self, sim: SimState):
         dist = self.near_distances(sim.ep, sim.pose[:2], sim.ep.goal[None], self.cfg.success_m + 0.5)[0]

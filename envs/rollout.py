@@ -18,6 +18,7 @@ results are gathered (``process_allgather``), so every process returns the whole
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 
 import flax.struct
@@ -97,7 +98,9 @@ def _result(env, sim, redraws, rec, summary=None, pstate=None):
            # disturbance (0 when the humans ignore the robot: by construction)
            "human_deviation_m": (jnp.float32(0.0) if sim.dev_sum is None
                                  else sim.dev_sum / jnp.maximum(sim.t, 1).astype(jnp.float32)),
-           "human_extra_path_m": jnp.float32(0.0) if sim.extra_path is None else sim.extra_path}
+           "human_extra_path_m": jnp.float32(0.0) if sim.extra_path is None else sim.extra_path,
+           "stopped": sim.stopped,
+           **{f"tally_{f.name}": getattr(sim.tally, f.name) for f in dataclasses.fields(sim.tally)}}
     if rec is not None:
         res.update(rec)
         res["start"] = sim.ep.start
@@ -375,7 +378,9 @@ def run_episodes(env, policy, keys, slots: int = 64, record: bool = False, devic
     out["metrics"] = {k: np.asarray(v) for k, v in episode_metrics(
         out["success"], out["collided"], out["geodesic_m"], out["path_m"], out["steps"],
         out["psc_steps"], out["has_humans"], out["min_human_m"], out["bumps"],
-        out["human_deviation_m"], out["human_extra_path_m"]).items()}
+        out["human_deviation_m"], out["human_extra_path_m"],
+        social={"stopped": out["stopped"], **{k[6:]: v for k, v in out.items() if k.startswith("tally_")}},
+        cfg=env.cfg).items()}
     return out
 
 

@@ -18,7 +18,8 @@ import numpy as np
 
 from experiments.files import write_json, write_text
 from experiments.results import load_results
-from experiments.stats import LABELS, METRICS, paired
+from envs.metrics import OUTCOMES
+from experiments.stats import LABELS, METRICS, paired, transition_table, transitions
 
 __all__ = ["compare", "config_differences", "draw_differences", "markdown"]
 
@@ -96,6 +97,10 @@ def compare(base: dict, other: dict, methods=None) -> dict:
                 continue
             entry["base"][c], entry["other"][c] = float(xa[fin].mean()), float(xb[fin].mean())
             entry["paired"][c] = dict(paired(xb[fin], xa[fin], seed_of[fin]), n=int(fin.sum()))
+        if "outcome" in cols:  # how each episode's ending moved from the base run to the other
+            entry["outcome_transitions"] = {"rows": "base", "columns": "other", "outcomes": list(OUTCOMES),
+                                            "counts": transitions([a[k]["outcome"] for k in same],
+                                                                  [b[k]["outcome"] for k in same], len(OUTCOMES))}
         out[m] = entry
     return out
 
@@ -127,6 +132,11 @@ def markdown(result: dict, base_name: str, other_name: str, diffs) -> str:
             cells.append(f"{100 * d['mean']:+.2f} [{100 * d['boot95'][0]:+.2f}, {100 * d['boot95'][1]:+.2f}] "
                          f"p={d['p']:.2g}")
         lines.append(f"| {m} | {r['episodes']} | " + " | ".join(cells) + " |")
+    for m, r in result.items():
+        if "outcome_transitions" in r:
+            t = r["outcome_transitions"]
+            lines += ["", f"{m}: outcomes, paired episode by episode (base in rows, other in columns):", "",
+                      transition_table(t["counts"], t["outcomes"], "base", "other")]
     left = {m: r["left_out"] for m, r in result.items() if r["left_out"]}
     if left:
         lines += ["", "Left out (redrawn a different number of times, so not the same episode): "

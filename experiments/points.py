@@ -23,7 +23,8 @@ import zipfile
 
 import numpy as np
 
-from envs.config import NoisyObsConfig
+from envs.config import MetricsConfig, NoisyObsConfig
+from envs.metrics import SOCIAL
 from experiments.files import write_npz
 from experiments.stats import EXTRA, METRICS
 
@@ -46,7 +47,7 @@ def hyper_json(hyper) -> dict:
 # Simulator fields added after points were committed: left out of the digest while they hold the
 # value that reproduces the simulator before them (group, field, that value).
 ADDED_AT_DEFAULT = [("humans", "start_in_footprint", 0.0), (None, "observe", "oracle"),
-                    (None, "obs_noise", "default")]
+                    (None, "obs_noise", "default"), (None, "metrics", "default metrics")]
 
 
 # Method fields added with SocialNav-Map+'s safety layer: left out of a method's digest while
@@ -83,7 +84,7 @@ def fingerprint(env, episodes: int) -> str:
     the module): the environment's configuration and map, and the episode count."""
     h = hashlib.sha256()
     cfg = dataclasses.asdict(env.cfg)
-    defaults = {"default": dataclasses.asdict(NoisyObsConfig())}
+    defaults = {"default": dataclasses.asdict(NoisyObsConfig()), "default metrics": dataclasses.asdict(MetricsConfig())}
     for group, name, off in ADDED_AT_DEFAULT:  # so that committed points keep their names
         d = cfg if group is None else cfg[group]
         if d.get(name, off) == defaults.get(off, off):
@@ -147,8 +148,11 @@ def load_point(path, episodes: int, code: dict):
     why (truncated by a kill, another layout, other code): it is recomputed."""
     try:
         out, stamp, _ = read_point(path)
-        if not set(METRICS + EXTRA) <= set(out["metrics"]) or {"ok", "redraws"} - set(out) \
-                or any(len(v) != episodes for v in out["metrics"].values()):
+        missing = [k for k in METRICS + EXTRA + SOCIAL if k not in out["metrics"]] + sorted({"ok", "redraws"} - set(out))
+        if missing:
+            raise ValueError(f"no {missing[0]} (written before it was measured)" if missing[0] in SOCIAL
+                             else f"no {missing[0]}")
+        if any(len(v) != episodes for v in out["metrics"].values()):
             raise ValueError(f"not {episodes} episodes of every metric")
     except (OSError, ValueError, EOFError, KeyError, zipfile.BadZipFile) as e:
         print(f"{path} does not load ({e.__class__.__name__}: {e}); it will be recomputed", file=sys.stderr)

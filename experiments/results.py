@@ -22,6 +22,7 @@ import numpy as np
 import sncore
 from experiments import stats
 from experiments.files import write_json, write_npz, write_text
+from envs.metrics import OUTCOMES, SOCIAL
 from experiments.stats import EXTRA, METRICS
 
 __all__ = ["DISTURB", "Results", "caption", "code_version", "episodes_csv", "load_results", "report", "save_trajectories",
@@ -93,11 +94,16 @@ def code_version(methods=()) -> dict:
             "numerics": numerics}
 
 
+# quantities undefined in some episodes (+inf there): summarised over the others
+PARTIAL = ("min_human_m", "time_to_goal_steps")
+
+
 def summarise_metric(name, x, seed_of) -> dict:
-    """``stats.summarise``, except that ``min_human_m`` is summarised over the episodes that had a
-    human at some step (it is +inf in the others: no humans, or a replayed crowd that never came);
-    ``episodes`` says how many. No NaN or infinity reaches results.json."""
-    if name != "min_human_m":
+    """``stats.summarise``, except that ``min_human_m`` (+inf in an episode without a human at any
+    step: no humans, or a replayed crowd that never came) and ``time_to_goal_steps`` (+inf in a
+    failure) are summarised over the episodes where they are defined; ``episodes`` says how many.
+    No NaN or infinity reaches results.json."""
+    if name not in PARTIAL:
         return stats.summarise(x, seed_of)
     x, seed_of = np.asarray(x, np.float64), np.asarray(seed_of)
     fin = np.isfinite(x)
@@ -113,7 +119,7 @@ def summarise_run(run, env, methods, outs):
     seeds = list(run.seeds)
     seed_of = np.repeat(seeds, run.episodes)
     # the disturbance measures where every point holds them (points written before them do not)
-    extra = EXTRA + [k for k in DISTURB if all(k in outs[m][s]["metrics"] for m in labels for s in seeds)]
+    extra = EXTRA + [k for k in DISTURB if all(k in outs[m][s]["metrics"] for m in labels for s in seeds)] + SOCIAL
     per = {m: {k: np.concatenate([outs[m][s]["metrics"][k] for s in seeds]) for k in METRICS + extra} for m in labels}
     raw = {m: {k: np.concatenate([outs[m][s][k] for s in seeds]) for k in ("ok", "redraws")} for m in labels}
     summary = {}
@@ -126,6 +132,9 @@ def summarise_run(run, env, methods, outs):
         for m in labels:
             if m != ref:
                 summary[m]["paired_vs"] = {ref: {k: stats.paired(per[m][k], per[ref][k], seed_of) for k in METRICS}}
+                summary[m]["outcome_transitions"] = {ref: {
+                    "rows": ref, "columns": m, "outcomes": list(OUTCOMES),
+                    "counts": stats.transitions(per[ref]["outcome"], per[m]["outcome"], len(OUTCOMES))}}
     params = {spec.label: spec.params for spec in run.methods if spec.params is not None}
     doc = {"episodes": run.episodes, "seeds": seeds, "preset": run.env.preset,
            **({"params": params} if params else {}),
@@ -148,6 +157,10 @@ def report(res) -> str:
     full = stats.markdown_table(summary, len(res.run.seeds)) + "\n\n" + stats.intervals_table(summary)
     if res.run.paired_with and len(summary) > 1:
         full += "\n\n" + stats.paired_table(summary, res.run.paired_with)
+        for m, s in summary.items():
+            for ref, t in s.get("outcome_transitions", {}).items():
+                full += (f"\n\nOutcomes, paired episode by episode ({ref}'s in rows, {m}'s in columns):\n\n"
+                         + stats.transition_table(t["counts"], t["outcomes"], ref, m))
     return full
 
 
@@ -165,7 +178,7 @@ def write_folder(folder, res) -> None:
 def episodes_csv(per, raw, seed_of, episodes: int) -> str:
     """One row per (method, seed, episode): the per-episode metrics (fractions) and redraws."""
     first = next(iter(per.values()), {})
-    cols = METRICS + EXTRA + [k for k in DISTURB if k in first]
+    cols = METRICS + EXTRA + [k for k in DISTURB if k in first] + [k for k in SOCIAL if k in first]
     lines = ["method,seed,episode," + ",".join(cols) + ",redraws"]
     for m in per:
         for i in range(len(per[m]["SR"])):

@@ -11,7 +11,10 @@ import numpy as np
 METRICS = ["SR", "SPL", "PSC", "H_Coll", "Final"]
 # per-episode quantities reported beside the metrics (metres, steps, metres, wall contacts)
 EXTRA = ["path_m", "steps", "min_human_m", "wall_bumps"]
-LABELS = {"SR": "SR", "SPL": "SPL", "PSC": "PSC", "H_Coll": "H-Coll", "Final": "Final"}
+LABELS = {"SR": "SR", "SPL": "SPL", "PSC": "PSC", "H_Coll": "H-Coll", "Final": "Final", "Timeout": "Time-out",
+          "Stuck": "Stuck", "Stopped_short": "Stopped short"}
+# the outcomes beside SR (success) and H-Coll (collision) in every table: the other three endings
+OUTCOME_COLUMNS = ["Timeout", "Stuck", "Stopped_short"]
 BOOTSTRAP = 1000  # resamples; fixed generator, so reruns give the same intervals
 
 
@@ -66,10 +69,37 @@ def _cell(s, k, seeds: int) -> str:
     return f"{100 * v['mean']:.2f}"
 
 
+def _columns(summary):
+    """The paper's five metrics, then the other outcomes where every method has them."""
+    return METRICS + [k for k in OUTCOME_COLUMNS if all(k in s for s in summary.values())]
+
+
 def markdown_table(summary, seeds: int = 1) -> str:
-    """Methods x (SR, SPL, PSC, H-Coll, Final), x100; "mean ± std over seeds" with several seeds."""
-    head = "| method | " + " | ".join(LABELS[k] for k in METRICS) + " |\n|---|" + "---|" * len(METRICS)
-    rows = [f"| {m} | " + " | ".join(_cell(s, k, seeds) for k in METRICS) + " |" for m, s in summary.items()]
+    """Methods x (SR, SPL, PSC, H-Coll, Final, and the time-outs, stuck and stopped-short
+    endings), x100; "mean ± std over seeds" with several seeds."""
+    cols = _columns(summary)
+    head = "| method | " + " | ".join(LABELS[k] for k in cols) + " |\n|---|" + "---|" * len(cols)
+    rows = [f"| {m} | " + " | ".join(_cell(s, k, seeds) for k in cols) + " |" for m, s in summary.items()]
+    return "\n".join([head] + rows)
+
+
+def transitions(a, b, n: int) -> list:
+    """[n, n] counts of (code of a, code of b) over paired episodes (codes 0..n-1)."""
+    a, b = np.asarray(a).astype(int), np.asarray(b).astype(int)
+    out = np.zeros((n, n), np.int64)
+    np.add.at(out, (a, b), 1)
+    return out.tolist()
+
+
+def transition_table(counts, names, row_name: str, col_name: str) -> str:
+    """A transition table (``transitions``) as Markdown: rows ``row_name``'s codes, columns
+    ``col_name``'s, with the totals."""
+    counts = np.asarray(counts)
+    head = (f"| {row_name} (rows) / {col_name} (columns) | " + " | ".join(names) + " | total |\n|---|"
+            + "---|" * (len(names) + 1))
+    rows = [f"| {names[i]} | " + " | ".join(str(int(v)) for v in counts[i]) + f" | {int(counts[i].sum())} |"
+            for i in range(len(names))]
+    rows.append("| total | " + " | ".join(str(int(v)) for v in counts.sum(0)) + f" | {int(counts.sum())} |")
     return "\n".join([head] + rows)
 
 
@@ -101,13 +131,16 @@ def _tex_escape(s: str) -> str:
 
 
 def latex_table(summary, seeds: int = 1, caption: str = "") -> str:
-    """A booktabs table, the paper's column order, x100 (mean $\\pm$ std over seeds when several)."""
-    cols = " & ".join(LABELS[k] + (r" $\uparrow$" if k != "H_Coll" else r" $\downarrow$") for k in METRICS)
-    lines = [r"\begin{table}[t]", r"\centering", r"\begin{tabular}{l" + "c" * len(METRICS) + "}", r"\toprule",
+    """A booktabs table, the paper's column order, then the other outcomes, x100 (mean $\\pm$ std
+    over seeds when several)."""
+    keys = _columns(summary)
+    up = {"SR", "SPL", "PSC", "Final"}
+    cols = " & ".join(LABELS[k] + (r" $\uparrow$" if k in up else r" $\downarrow$") for k in keys)
+    lines = [r"\begin{table}[t]", r"\centering", r"\begin{tabular}{l" + "c" * len(keys) + "}", r"\toprule",
              f"Method & {cols} \\\\", r"\midrule"]
     for m, s in summary.items():
         cells = []
-        for k in METRICS:
+        for k in keys:
             v = s[k]
             cells.append(f"{100 * v['mean']:.2f} $\\pm$ {100 * v['seed_std']:.2f}" if seeds > 1
                          else f"{100 * v['mean']:.2f}")

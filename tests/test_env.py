@@ -227,10 +227,16 @@ def test_stop_at_goal_is_success(env):
     assert bool(env.success(s2.pipeline_state)) == ok
 
 
-def test_astar_rollouts_invariants_and_no_human_success(env):
+@pytest.fixture(scope="module")
+def astar_record(env):
+    """8 recorded A* episodes (3 slots: the program the no-depth test below compiles, one fewer to
+    build), and their keys."""
     keys = jax.random.split(jax.random.PRNGKey(11), 8)
-    # recorded, 3 slots: the program the no-depth test below compiles (one fewer to build)
-    out = rollout_batch(env, astar(env.res), keys, record=True, slots=3)
+    return keys, rollout_batch(env, astar(env.res), keys, record=True, slots=3)
+
+
+def test_astar_rollouts_invariants_and_no_human_success(env, astar_record):
+    keys, out = astar_record
     m = out["metrics"]
     assert np.all(m["SPL"] <= m["SR"] + 1e-6)
     assert np.all((m["PSC"] >= 0) & (m["PSC"] <= 1))
@@ -384,6 +390,125 @@ def test_visibility_respects_fov_range_and_walls(env):
     open_floor = jnp.zeros_like(sim.ep.heights)
     far = jnp.array([[5.3, 3.0], [5.8, 3.0], [0.5, 3.0]])  # 4.8 m, 5.3 m ahead; 0 m (the robot's spot)
     np.testing.assert_array_equal(vis(open_floor, jnp.array([0.5, 3.0, 0.0]), far), [True, False, True])
+
+
+def _gaps(robot, humans, on):
+    """Body-to-body distance (m) from the robot's 0.25 m disk to the nearest of the humans' 0.3 m
+    disks: robot [..., 3], humans [..., N, 2], on bool[..., N]; inf without one."""
+    d = np.linalg.norm(humans - robot[..., None, :2], axis=-1) - 0.55
+    return np.where(on, d, np.inf).min(-1)
+
+
+def _social_want(env, key, r, h, on, actions, success, collided, occ):
+    """The social metrics of one episode recomputed in NumPy: ``r`` [n + 1, 3] the robot's poses,
+    ``h`` [n + 1, N, 2] the humans', ``on`` [n + 1, N] whether each is there, ``actions`` [n], the
+    outcome flags and the floor plan; the goal's field of the episode's reset tells stuck from a
+    time-out. Returns {metric: value}."""
+    from scipy.ndimage import distance_transform_edt
+
+    mc, res, n = env.cfg.metrics, env.res, len(actions)
+    gap = _gaps(r, h, on)  # [n + 1]: the start, then after each step
+    moved = np.linalg.norm(np.diff(r[:, :2], axis=0), axis=-1)
+    want = {"near_steps": (gap[1:] < mc.space_inner_m).sum(), "personal_steps": (gap[1:] < mc.space_outer_m).sum(),
+            "freezing_steps": ((moved == 0) & (gap[1:] < mc.freeze_m)).sum(),
+            "turning_rad": np.abs((np.diff(r[:, 2]) + np.pi) % (2 * np.pi) - np.pi).sum(),
+            "turns_per_m": np.isin(actions, (2, 3)).sum() / max(moved.sum(), env.cfg.robot.forward_m)}
+    # time-to-collision: each step's displacements extrapolated, the quadratic's first root
+    p = h[1:] - r[1:, None, :2]
+    v = np.diff(h, axis=0) - np.diff(r[:, :2], axis=0)[:, None]
+    a, b, c = (v * v).sum(-1), 2 * (p * v).sum(-1), (p * p).sum(-1) - 0.55 ** 2
+    disc = b * b - 4 * a * c
+    with np.errstate(divide="ignore", invalid="ignore"):
+        root = np.where((a > 0) & (b < 0) & (disc >= 0), (-b - np.sqrt(np.maximum(disc, 0))) / (2 * a), np.inf)
+    ttc = np.where(c <= 0, 0.0, root)
+    want["min_ttc_steps"] = min(np.where(on[1:], ttc, np.inf).min(initial=np.inf), mc.ttc_cap_steps)
+    # the closest wall: the robot's cell's clearance (to the nearest occupied cell's centre, capped)
+    clear = np.minimum(distance_transform_edt(~occ), 24) * res
+    rc = np.clip(np.round(r[:, :2] / res).astype(int), 0, np.array(occ.shape[::-1]) - 1)
+    want["min_wall_m"] = clear[rc[:, 1], rc[:, 0]].min()
+    # the outcome, and who closed the gap when there was a collision
+    start = gap[0] < 0
+    want["collision_at_start"] = float(start or (collided and n == 1))
+    who = "none"
+    if collided:
+        alone_r, alone_h = _gaps(r[n], h[n - 1], on[n - 1]) < 0, _gaps(r[n - 1], h[n], on[n]) < 0
+        who = "start" if start else ("robot" if alone_r and not alone_h else "human" if alone_h and not alone_r
+                                     else "both")
+    want["collision_by"] = ("none", "robot", "human", "both", "start").index(who)
+    want["time_to_goal_steps"] = n if success else np.inf
+    if success:
+        want["outcome"] = "success"
+    elif collided:
+        want["outcome"] = "collision"
+    elif actions[-1] == STOP:
+        want["outcome"] = "stopped_short"
+    else:
+        assert n == env.cfg.max_steps
+        field = np.asarray(jitted(env, "reset")(key).pipeline_state.ep.goal_field)
+        gm = np.array([field[y, x] * res if field[y, x] < 5e5 else np.inf for x, y in rc])
+        best, last = gm[0], 0
+        for t in range(1, n + 1):
+            if gm[t] <= best - mc.stuck_m:
+                best, last = gm[t], t
+        want["outcome"] = "stuck" if n - last >= mc.stuck_steps else "timeout"
+    return want
+
+
+def _check_social(m, e, want):
+    from envs.metrics import OUTCOMES
+
+    for k, v in want.items():
+        got = OUTCOMES[int(m[k][e])] if k == "outcome" else float(m[k][e])
+        assert got == (v if k == "outcome" else pytest.approx(float(v), rel=1e-4, abs=1e-5)), (e, k, got, v)
+
+
+def test_social_metrics_recompute_from_the_saved_trajectories(env, astar_record):
+    """Every social metric of the pool's recorded A* episodes, recomputed in NumPy from the saved
+    trajectories (poses, humans, actions, the floor plan)."""
+    keys, out = astar_record
+    seen = set()
+    for e in range(len(keys)):
+        n = int(out["steps"][e])
+        on = out["human_valid"][e][None] & out["present"][e, :n + 1]
+        want = _social_want(env, keys[e], out["robot"][e, :n + 1], out["humans"][e, :n + 1, :, :2], on,
+                            out["actions"][e, :n], bool(out["success"][e]), bool(out["collided"][e]),
+                            out["occupancy"][e])
+        _check_social(out["metrics"], e, want)
+        seen.add(want["outcome"])
+    assert {"success", "collision"} <= seen
+
+
+def test_social_metrics_recompute_from_random_walks(env):
+    """The same on episodes of random actions (stops, turns, time-outs, people walking into the
+    robot), read from the simulator's state at the end (``envs.metrics.social_metrics``)."""
+    from envs.metrics import social_metrics
+
+    rng = np.random.default_rng(5)
+    seen, colliders = set(), set()
+    for key in jax.random.split(jax.random.PRNGKey(5), 24):
+        acts = rng.choice(4, env.cfg.max_steps, p=[0.006, 0.45, 0.272, 0.272])
+        first, tr = stepped(env, key, acts, lambda prev, s: (prev.done, s.pose, s.humans.xy, s.humans.present, s.done))
+        sim0 = first.pipeline_state
+        done_before, poses, hxy, pres, done = (np.asarray(x) for x in tr)
+        n = int(np.argmax(done)) + 1 if done.any() else len(acts)
+        # the final state: stepped once more past the end changes nothing
+        st = first
+        for a in acts[:n]:
+            st = jitted(env, "step")(st, jnp.int32(a))
+        sim = st.pipeline_state
+        social = {"stopped": sim.stopped, **{f: getattr(sim.tally, f) for f in type(sim.tally).__dataclass_fields__}}
+        m = social_metrics(env.success(sim)[None], sim.collided[None], sim.t[None], sim.path_m[None],
+                           {k: jnp.asarray(v)[None] for k, v in social.items()}, env.cfg)
+        r = np.concatenate([np.asarray(sim0.pose)[None], poses[:n]])
+        h = np.concatenate([np.asarray(sim0.humans.xy)[None], hxy[:n]])
+        on = np.asarray(sim0.ep.human_valid)[None] & np.concatenate([np.asarray(sim0.humans.present)[None], pres[:n]])
+        want = _social_want(env, key, r, h, on, acts[:n], bool(env.success(sim)), bool(sim.collided),
+                            np.asarray(sim0.ep.heights) > 0)
+        _check_social(m, 0, want)
+        seen.add(want["outcome"])
+        colliders.add(want["collision_by"])
+    assert {"collision", "stopped_short"} <= seen and ({"timeout", "stuck"} & seen)
+    assert len(colliders) >= 2
 
 
 def test_path_psc_bumps_and_step_limit_against_a_trace(env):

@@ -301,6 +301,7 @@ def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
     from experiments.flags import build_env
     from experiments.methods import resolve
     from experiments.points import code_stamp, fingerprint, point_path
+    from envs.metrics import SOCIAL
     from experiments.stats import EXTRA
 
     args = build_parser().parse_args(["departures", "--part", "method", "--table-only", "--episodes", "5",
@@ -311,7 +312,7 @@ def test_departures_table_only_reads_the_finished_points(tmp_path, capsys):
     vals = {}
     (tmp_path / "points").mkdir()
     for m in (departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion"):
-        vals[m] = {k: rng.random(5) for k in stats.METRICS + EXTRA}
+        vals[m] = {k: rng.random(5) for k in stats.METRICS + EXTRA + SOCIAL}
         # the fusion point under another method's digest: never read as fusion's
         dg = resolve(m if m != "socialnav_map/released_fusion" else "socialnav_map/released_marks").digest(env)
         np.savez(point_path(tmp_path / "points", m, 0, fp + dg), c_code=json.dumps(code_stamp(resolve(m).code())),
@@ -334,6 +335,7 @@ def test_a_departures_run_of_some_rows_keeps_every_finished_row_in_the_results(t
     from experiments.flags import build_env
     from experiments.methods import resolve
     from experiments.points import code_stamp, fingerprint, point_path
+    from envs.metrics import SOCIAL
     from experiments.stats import EXTRA
 
     args = build_parser().parse_args(["departures", "--part", "method", "--rows", "marks", "--episodes", "5",
@@ -345,7 +347,7 @@ def test_a_departures_run_of_some_rows_keeps_every_finished_row_in_the_results(t
     for m in (departures.REF, "socialnav_map/released_marks", "socialnav_map/released_fusion", "socialnav_map"):
         np.savez(point_path(tmp_path / "points", m, 0, fp + resolve(m).digest(env)),
                  c_code=json.dumps(code_stamp(resolve(m).code())),
-                 **{f"m_{k}": rng.random(5) for k in stats.METRICS + EXTRA}, r_ok=np.ones(5, bool),
+                 **{f"m_{k}": rng.random(5) for k in stats.METRICS + EXTRA + SOCIAL}, r_ok=np.ones(5, bool),
                  r_redraws=np.zeros(5, int))
     assert departures.run(args) == 0
     doc = json.loads((tmp_path / "results.json").read_text())

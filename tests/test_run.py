@@ -89,6 +89,7 @@ def test_run_values_are_validated_by_name_and_round_trip_through_json():
 def _fake_pool(monkeypatch, calls):
     """Episodes without the simulator: each episode's every metric is the method's first action
     on an empty observation (so the numbers say which code ran); the layer around it is real."""
+    from envs.metrics import SOCIAL
     from experiments.stats import EXTRA, METRICS
 
     def fake(env, policy, keys, slots=64, record=False, on_progress=None, pool=None):
@@ -96,7 +97,7 @@ def _fake_pool(monkeypatch, calls):
         a = float(policy.act(policy.params, None, {}, None)[1]) if own else 0.0
         calls.append(a)
         n = len(keys)
-        return {"metrics": {k: np.full(n, a, np.float32) for k in METRICS + EXTRA}, "ok": np.ones(n, bool),
+        return {"metrics": {k: np.full(n, a, np.float32) for k in METRICS + EXTRA + SOCIAL}, "ok": np.ones(n, bool),
                 "redraws": np.zeros(n, np.int32)}
 
     monkeypatch.setattr(runlayer, "run_episodes", fake)
